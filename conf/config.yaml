@@ -1,0 +1,57 @@
+# lpjax main configuration. Groups: scenario, controller (method), fidelity (preset of the
+# flags where the paper and its released code differ). Every key can be overridden and swept
+# from the command line: `python -m lpjax.sweep liveness.thresh=0.1,0.3,0.5`.
+defaults:
+  - scenario: doorway
+  - controller: livepoint
+  - fidelity: paper
+  - _self_
+
+sim:
+  steps: 400          # control steps per run
+  substeps: 20        # RK4 sub-steps per control step
+  control_dt: 0.02    # control period [s]; sub-step = control_dt / substeps
+  order: sequential   # sequential (the paper's: robot i sees robots before it moved) | simultaneous
+  dtype: float32      # float32 | float64
+
+plant:
+  mass: 0.92          # [kg]
+  inertia: 0.0023     # [kg m^2], times I3
+  gravity: 9.81       # [m/s^2]
+
+nominal:
+  preferred_speed: 1.0   # [m/s] speed of the goal-velocity reference
+  taper_distance: 0.5    # [m] the reference speed tapers linearly inside this distance of the goal
+  state_weight: 1.0      # LQR Q = state_weight * I6
+  input_weight: 1.0      # LQR R = input_weight * I3
+
+tracking:
+  attitude_gain: 0.08    # K_R
+  rate_gain: 0.02        # K_omega
+
+cbf:
+  delta: 0.1             # [m] safety distance in h = min |q - p|^2 - delta^2
+  alpha0: 4.0            # [1/s^2]
+  alpha1: 4.0            # [1/s]
+
+liveness:
+  zeta: 2.0                                  # required speed ratio (fast / slow >= 1)
+  thresh: ${lpjax.thresh_from_zeta:${liveness.zeta}}   # [rad] pi/4 - atan(1/zeta) unless set
+  epsilon: 1.0e-8                            # the liveness function's epsilon
+  speed_floor: 1.0e-3                        # [m/s] below this a robot's speed is not scaled
+
+sensor:
+  point_budget: 10000    # points shared among the spheres one robot sees (released code: 10000)
+  robot_radius: 0.1      # [m] radius of the sphere by which robots see each other
+
+metrics:
+  arrival_radius: 0.1      # [m] a robot this close to its goal has arrived and is removed
+  collision_distance: 0.2  # [m] centre distance below which two robots collide
+
+mc:
+  runs: 255          # perturbed runs per grid point (the nominal run is added)
+  seed: 0
+  init_noise: 0.02   # [m] std of the start-position jitter (x, y)
+  chunk: 256         # runs per compiled batch
+
+record: []           # run indices whose trajectories are kept and plotted

@@ -1,0 +1,5 @@
+# @package _global_
+# LivePoint: point-cloud CBF-QP with the liveness step.
+controller:
+  name: livepoint
+  liveness: true

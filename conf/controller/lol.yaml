@@ -1,0 +1,5 @@
+# @package _global_
+# LoL: LivePoint without liveness (the paper's ablation).
+controller:
+  name: lol
+  liveness: false

@@ -1,0 +1,68 @@
+"""Point clouds: fixed-size arrays of points with a validity mask, and sensor models.
+
+A robot knows its obstacles only through a :class:`PointCloud`. Shapes are fixed so that
+clouds batch and scan: unused slots are masked out (``mask == False``), never removed.
+
+The first sensor model is the released code's: every obstacle (static sphere or another robot)
+is a sphere surface sampled on a (theta, phi) grid with theta_j = phi_j = 2 pi j / G,
+j = 0..G-1, p = c + r [sin theta cos phi, sin theta sin phi, cos theta] (theta spans the full
+circle, so the sphere is covered twice), with G = int(sqrt(budget // number_of_spheres)) for a
+point budget of 10,000 -- about 9,500 points for a robot that sees 7 spheres.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+
+class PointCloud(NamedTuple):
+    """points (N, 3) [m] and mask (N,) bool: which slots hold real points."""
+
+    points: Array
+    mask: Array
+
+
+def sphere_grid_size(number_of_spheres: int, point_budget: int = 10_000) -> int:
+    """Grid size G of the released code: ``int(sqrt(point_budget // number_of_spheres))``."""
+    if number_of_spheres < 1:
+        raise ValueError(f"number_of_spheres: {number_of_spheres} is not >= 1")
+    return int(math.isqrt(point_budget // number_of_spheres))
+
+
+def unit_sphere_grid(grid_size: int) -> np.ndarray:
+    """The (theta, phi) grid on the unit sphere, shape (grid_size**2, 3), float64."""
+    angles = 2 * np.pi * np.arange(grid_size) / grid_size
+    theta, phi = np.meshgrid(angles, angles, indexing="ij")
+    theta, phi = theta.ravel(), phi.ravel()
+    return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=1)
+
+
+def sphere_surface_points(centers: Array, radii: Array, grid_size: int) -> Array:
+    """Sampled surfaces of spheres: centers (S, 3), radii (S,) -> points (S * grid_size**2, 3)."""
+    centers = jnp.asarray(centers)
+    unit = jnp.asarray(unit_sphere_grid(grid_size), centers.dtype)
+    points = centers[:, None, :] + jnp.asarray(radii, centers.dtype)[:, None, None] * unit[None]
+    return points.reshape(-1, 3)
+
+
+def sphere_surface_cloud(centers: Array, radii: Array, grid_size: int, sphere_mask: Array | None = None) -> PointCloud:
+    """:func:`sphere_surface_points` as a :class:`PointCloud`; ``sphere_mask`` (S,) drops whole spheres."""
+    points = sphere_surface_points(centers, radii, grid_size)
+    count = grid_size * grid_size
+    if sphere_mask is None:
+        mask = jnp.ones(points.shape[0], dtype=bool)
+    else:
+        mask = jnp.repeat(jnp.asarray(sphere_mask, bool), count, total_repeat_length=points.shape[0])
+    return PointCloud(points, mask)
+
+
+def concatenate(*clouds: PointCloud) -> PointCloud:
+    """One cloud holding the points of several (order kept)."""
+    return PointCloud(
+        jnp.concatenate([c.points for c in clouds], axis=0), jnp.concatenate([c.mask for c in clouds], axis=0)
+    )

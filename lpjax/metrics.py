@@ -1,0 +1,111 @@
+"""Per-run metrics, accumulated inside the rollout's scan (nothing grows with the number of steps).
+
+Status codes (``STATUS_NAMES``): a run is ``running`` until every robot arrives (``success``),
+two robots come closer than the collision distance or a robot's body (a sphere of the robot
+radius) reaches into the static obstacles' cloud (``collision``; which of the two is recorded in
+``robot_collision`` / ``obstacle_collision``), or a state or command turns
+non-finite (``numerical_failure``, with the step); a run still running after the last step is a
+``deadlock`` (timeout).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+RUNNING, SUCCESS, COLLISION, DEADLOCK, NUMERICAL_FAILURE = 0, 1, 2, 3, 4
+STATUS_NAMES = ("running", "success", "collision", "deadlock", "numerical_failure")
+
+#: Initial value of running minima [m]; reported as empty (NaN) when never updated.
+NO_DISTANCE = 1e9
+
+
+class RunMetrics(NamedTuple):
+    """Accumulated metrics of one run (k robots). Times in s, distances in m, speeds in m/s.
+
+    status; robot_collision, obstacle_collision (which collision ended the run); event_step (step of the status change, -1 if none); arrival_step (k,) (-1: never);
+    arrival_clock (k,): the paper's shared clock at arrival; clock: that clock now (it advances
+    one control period per moving robot, 0.04 s per two-robot step); region_* (k,): sums and
+    counts of speed and |change of speed| inside the constrained region; previous_speed,
+    previous_in_region (k,); min_robot_distance, min_obstacle_clearance; h_negative_steps;
+    liveness_activations; qp_infeasible_steps.
+    """
+
+    status: Array
+    robot_collision: Array
+    obstacle_collision: Array
+    event_step: Array
+    arrival_step: Array
+    arrival_clock: Array
+    clock: Array
+    region_speed_sum: Array
+    region_speed_count: Array
+    region_dspeed_sum: Array
+    region_dspeed_count: Array
+    previous_speed: Array
+    previous_in_region: Array
+    min_robot_distance: Array
+    min_obstacle_clearance: Array
+    h_negative_steps: Array
+    liveness_activations: Array
+    qp_infeasible_steps: Array
+
+
+def initial_metrics(num_robots: int, dtype) -> RunMetrics:
+    zeros_f = jnp.zeros((num_robots,), dtype)
+    zeros_i = jnp.zeros((num_robots,), jnp.int32)
+    return RunMetrics(
+        status=jnp.asarray(RUNNING, jnp.int32),
+        robot_collision=jnp.asarray(False),
+        obstacle_collision=jnp.asarray(False),
+        event_step=jnp.asarray(-1, jnp.int32),
+        arrival_step=jnp.full((num_robots,), -1, jnp.int32),
+        arrival_clock=jnp.full((num_robots,), jnp.nan, dtype),
+        clock=jnp.asarray(0.0, dtype),
+        region_speed_sum=zeros_f,
+        region_speed_count=zeros_i,
+        region_dspeed_sum=zeros_f,
+        region_dspeed_count=zeros_i,
+        previous_speed=zeros_f,
+        previous_in_region=jnp.zeros((num_robots,), bool),
+        min_robot_distance=jnp.asarray(NO_DISTANCE, dtype),
+        min_obstacle_clearance=jnp.asarray(NO_DISTANCE, dtype),
+        h_negative_steps=jnp.asarray(0, jnp.int32),
+        liveness_activations=jnp.asarray(0, jnp.int32),
+        qp_infeasible_steps=jnp.asarray(0, jnp.int32),
+    )
+
+
+def in_box(position: Array, lower: Array, upper: Array) -> Array:
+    """True where ``position`` (..., 3) lies in the closed box [lower, upper]."""
+    return jnp.all((position >= lower) & (position <= upper), axis=-1)
+
+
+def update_region_metrics(metrics: RunMetrics, speed: Array, in_region: Array, moving: Array) -> RunMetrics:
+    """Add one step's speeds (k,) of the robots that moved to the constrained-region sums."""
+    counted = moving & in_region
+    consecutive = counted & metrics.previous_in_region
+    return metrics._replace(
+        region_speed_sum=metrics.region_speed_sum + jnp.where(counted, speed, 0.0),
+        region_speed_count=metrics.region_speed_count + counted.astype(jnp.int32),
+        region_dspeed_sum=metrics.region_dspeed_sum
+        + jnp.where(consecutive, jnp.abs(speed - metrics.previous_speed), 0.0),
+        region_dspeed_count=metrics.region_dspeed_count + consecutive.astype(jnp.int32),
+        previous_speed=jnp.where(moving, speed, metrics.previous_speed),
+        previous_in_region=jnp.where(moving, in_region, metrics.previous_in_region),
+    )
+
+
+def next_status(status: Array, non_finite: Array, collided: Array, all_arrived: Array) -> Array:
+    """Status after a step; only a running run changes, numerical failure first."""
+    new = jnp.where(
+        non_finite, NUMERICAL_FAILURE, jnp.where(collided, COLLISION, jnp.where(all_arrived, SUCCESS, RUNNING))
+    )
+    return jnp.where(status == RUNNING, new, status).astype(jnp.int32)
+
+
+def finalize(metrics: RunMetrics) -> RunMetrics:
+    """Close a run after the last step: still running means deadlock (timeout)."""
+    return metrics._replace(status=jnp.where(metrics.status == RUNNING, DEADLOCK, metrics.status).astype(jnp.int32))

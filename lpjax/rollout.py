@@ -1,0 +1,335 @@
+"""The multi-robot rollout: ``lax.scan`` over control steps of one run (batch it with vmap).
+
+Each control step (period ``control_dt``, default 0.02 s):
+
+1. liveness from the states at step start (pairs of robots still on their way): flagged pairs
+   get their joint speed projected on the liveness set and each robot's reference speed scaled;
+2. every robot still on its way, in the configured order, perceives its point cloud (static
+   obstacles plus the sampled spheres of the other robots still present), computes its
+   nominal force, the force-level CBF-QP and the force tracking, and integrates its plant for
+   ``substeps`` RK4 sub-steps. ``order="sequential"`` (the paper's): robot i sees the robots
+   before it at their new states; ``"simultaneous"``: all see the step-start states;
+3. arrival (within ``arrival_radius`` of the goal: frozen and removed from the others' clouds),
+   collision (centre distance below ``collision_distance``) and numerical faults are checked,
+   and the metrics accumulated. A finished run is masked: its states no longer change.
+
+Static configuration (:class:`SimConfig`, hashable) selects code paths and shapes; everything
+in :class:`SimParams` is a traced array, so a sweep over it never recompiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from lpjax import barrier as barrier_lib
+from lpjax import metrics as metrics_lib
+from lpjax.cloud import PointCloud
+from lpjax.liveness import deadlock_flag, project_to_liveness_set, speed_scale
+from lpjax.nominal import NominalGains, goal_velocity_reference, nominal_force
+from lpjax.plant import PlantParams, QuadState, advance, rest_state
+from lpjax.qp import solve_halfspace_qp
+from lpjax.scenario import Scenario
+from lpjax.tracking import TrackingGains, force_tracking
+
+ORDERS = ("sequential", "simultaneous")
+DERIVATIVES = ("analytic", "quadratic_fit")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static settings: each distinct value compiles its own program."""
+
+    num_robots: int
+    steps: int = 400
+    substeps: int = 20
+    planar: bool = True
+    order: str = "sequential"
+    derivatives: str = "analytic"
+    hessian: str = "plane"
+    liveness: bool = True
+    liveness_fold: bool = True
+    liveness_approaching_only: bool = True
+    normalize_y: bool = True
+    record: bool = False
+
+    def __post_init__(self):
+        if self.order not in ORDERS:
+            raise ValueError(f"sim.order: {self.order!r} is not one of {ORDERS}")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"cbf.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
+        if self.hessian not in barrier_lib.HESSIANS:
+            raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
+
+
+class SimParams(NamedTuple):
+    """Dynamic parameters of one run (all traced arrays; a batch stacks them).
+
+    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; liveness_threshold
+    [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
+    epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
+    taper_distance [m] of the goal-velocity reference; control_dt [s]; arrival_radius,
+    collision_distance, robot_radius [m].
+    """
+
+    plant: PlantParams
+    nominal_gains: NominalGains
+    tracking_gains: TrackingGains
+    delta: Array
+    alpha0: Array
+    alpha1: Array
+    liveness_threshold: Array
+    liveness_zeta: Array
+    liveness_epsilon: Array
+    speed_floor: Array
+    preferred_speed: Array
+    taper_distance: Array
+    control_dt: Array
+    arrival_radius: Array
+    collision_distance: Array
+    robot_radius: Array
+
+
+class RobotDiagnostics(NamedTuple):
+    """What one robot's controller saw this step: barrier value h [m^2], clearance to the static
+    obstacles [m], whether the CBF constraint was active / feasible."""
+
+    barrier_value: Array
+    static_clearance: Array
+    constraint_active: Array
+    constraint_feasible: Array
+
+
+class RolloutCarry(NamedTuple):
+    states: QuadState  # leading axis k
+    arrived: Array  # (k,) bool
+    metrics: metrics_lib.RunMetrics
+    step: Array
+
+
+class StepRecord(NamedTuple):
+    """Per-step output, kept only when ``SimConfig.record``: positions, velocities (k, 3),
+    barrier values (k,), liveness flag (), arrived (k,), status ()."""
+
+    position: Array
+    velocity: Array
+    barrier_value: Array
+    liveness_flag: Array
+    arrived: Array
+    status: Array
+
+
+def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array) -> PointCloud:
+    """Robot ``robot``'s cloud: the static points, then each other present robot's sampled sphere."""
+    num_robots = positions.shape[0]
+    sphere = positions[:, None, :] + robot_radius * scenario.robot_sphere_unit[None]
+    others = present & (jnp.arange(num_robots) != robot)
+    points_per_robot = scenario.robot_sphere_unit.shape[0]
+    robot_mask = jnp.repeat(others, points_per_robot, total_repeat_length=num_robots * points_per_robot)
+    return PointCloud(
+        jnp.concatenate([scenario.static_cloud.points, sphere.reshape(-1, 3)], axis=0),
+        jnp.concatenate([scenario.static_cloud.mask, robot_mask], axis=0),
+    )
+
+
+def robot_command(
+    robot: Array,
+    states: QuadState,
+    present: Array,
+    speed_factor: Array,
+    scenario: Scenario,
+    params: SimParams,
+    config: SimConfig,
+):
+    """Thrust, moment and diagnostics of robot ``robot`` given what it sees in ``states``."""
+    state = jax.tree.map(lambda x: x[robot], states)
+    cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
+    if config.derivatives == "analytic":
+        barrier = barrier_lib.barrier_analytic(state.position, cloud, params.delta, config.hessian)
+    else:
+        barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta)
+    num_static = scenario.static_cloud.points.shape[0]
+    static_cloud = PointCloud(cloud.points[:num_static], cloud.mask[:num_static])
+    static_clearance = jnp.sqrt(jnp.min(barrier_lib.squared_distances(state.position, static_cloud)))
+
+    plant = params.plant
+    reference_velocity = goal_velocity_reference(
+        state.position, scenario.goals[robot], params.preferred_speed * speed_factor[robot], params.taper_distance
+    )
+    force_nominal = nominal_force(
+        state.position,
+        state.velocity,
+        state.position,
+        reference_velocity,
+        jnp.zeros_like(state.position),
+        params.nominal_gains,
+        plant.mass,
+        plant.gravity,
+    )
+    normal, offset = barrier_lib.force_cbf_constraint(
+        barrier, state.velocity, plant.mass, plant.gravity, params.alpha0, params.alpha1
+    )
+    qp = solve_halfspace_qp(force_nominal, normal, offset)
+    thrust, moment = force_tracking(state, qp.solution, params.tracking_gains, plant.inertia, config.normalize_y)
+    return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, qp.active, qp.feasible)
+
+
+def liveness_speed_factors(states: QuadState, moving: Array, params: SimParams, config: SimConfig):
+    """Reference-speed factors (k,) from the liveness step, and whether any pair was flagged.
+
+    All pairs of moving robots are checked; a robot in several flagged pairs takes the smallest
+    factor (it yields to anyone it must yield to).
+    """
+    k = states.position.shape[0]
+    relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
+    relative_velocity = states.velocity[None, :, :] - states.velocity[:, None, :]
+    flag = jax.vmap(
+        jax.vmap(
+            lambda dp, dv: deadlock_flag(
+                dp,
+                dv,
+                params.liveness_threshold,
+                params.liveness_epsilon,
+                config.liveness_fold,
+                config.liveness_approaching_only,
+            )
+        )
+    )(relative_position, relative_velocity)
+    index = jnp.arange(k)
+    pair = moving[:, None] & moving[None, :] & (index[:, None] != index[None, :])
+    flag = flag & pair
+    speed = jnp.linalg.norm(states.velocity, axis=-1)
+    low = jnp.minimum(index[:, None], index[None, :])
+    high = jnp.maximum(index[:, None], index[None, :])
+    projection = project_to_liveness_set(speed[low], speed[high], params.liveness_zeta)
+    new_speed = jnp.where(index[:, None] == low, projection.speeds[0], projection.speeds[1])
+    factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
+    factor = jnp.min(jnp.where(flag, factor, jnp.inf), axis=1)
+    factor = jnp.where(jnp.isfinite(factor), factor, 1.0)
+    return factor, jnp.any(flag)
+
+
+def _finite(tree) -> Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, config: SimConfig):
+    """One control step of one run; returns the new carry and the step's record (or None)."""
+    k = config.num_robots
+    metrics = carry.metrics
+    running = metrics.status == metrics_lib.RUNNING
+    present = ~carry.arrived
+    moving = present & running
+
+    if config.liveness:
+        speed_factor, flagged = liveness_speed_factors(carry.states, moving, params, config)
+        flagged = flagged & running
+    else:
+        speed_factor, flagged = jnp.ones((k,), carry.states.position.dtype), jnp.asarray(False)
+
+    def move(robot, seen_states):
+        thrust, moment, diag = robot_command(robot, seen_states, present, speed_factor, scenario, params, config)
+        state = jax.tree.map(lambda x: x[robot], seen_states)
+        new_state = advance(state, thrust, moment, params.plant, config.substeps, config.planar)
+        finite = _finite((new_state, thrust, moment))
+        keep = moving[robot] & finite
+        new_state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)
+        return new_state, diag, finite | ~moving[robot]
+
+    if config.order == "sequential":
+
+        def body(robot, loop):
+            states, diags, finite = loop
+            new_state, diag, ok = move(robot, states)
+            states = jax.tree.map(lambda s, n: s.at[robot].set(n), states, new_state)
+            diags = jax.tree.map(lambda d, n: d.at[robot].set(n), diags, diag)
+            return states, diags, finite.at[robot].set(ok)
+
+        dtype = carry.states.position.dtype
+        empty_diag = RobotDiagnostics(
+            jnp.zeros((k,), dtype), jnp.zeros((k,), dtype), jnp.zeros((k,), bool), jnp.ones((k,), bool)
+        )
+        states, diags, finite = jax.lax.fori_loop(
+            0, k, body, (carry.states, empty_diag, jnp.ones((k,), bool))
+        )
+    else:
+        new_states, diags, finite = jax.vmap(move, in_axes=(0, None))(jnp.arange(k), carry.states)
+        states = new_states
+
+    non_finite = ~jnp.all(finite) & running
+    # arrivals
+    goal_distance = jnp.linalg.norm(states.position - scenario.goals, axis=-1)
+    newly_arrived = moving & (goal_distance <= params.arrival_radius)
+    arrived = carry.arrived | newly_arrived
+    # collisions between robots that were present this step
+    diff = states.position[:, None, :] - states.position[None, :, :]
+    distance = jnp.sqrt(jnp.sum(diff * diff, axis=-1))
+    index = jnp.arange(k)
+    pair = present[:, None] & present[None, :] & (index[:, None] < index[None, :])
+    pair_distance = jnp.where(pair, distance, metrics_lib.NO_DISTANCE)
+    robot_collision = jnp.any(pair_distance < params.collision_distance)
+    # a robot whose body (radius robot_radius) reaches into the static cloud has hit an obstacle
+    obstacle_collision = jnp.any(moving & (diags.static_clearance < params.robot_radius))
+    collided = robot_collision | obstacle_collision
+    # the shared clock advances one control period per moving robot, in order
+    order_rank = jnp.cumsum(moving.astype(metrics.clock.dtype))
+    arrival_clock = metrics.clock + params.control_dt * order_rank
+    step_time_index = carry.step
+
+    speed = jnp.linalg.norm(states.velocity, axis=-1)
+    in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)
+    updated = metrics_lib.update_region_metrics(metrics, speed, in_region, moving)
+    status = metrics_lib.next_status(metrics.status, non_finite, collided, jnp.all(arrived))
+    updated = updated._replace(
+        status=status,
+        robot_collision=metrics.robot_collision | (robot_collision & running),
+        obstacle_collision=metrics.obstacle_collision | (obstacle_collision & running),
+        event_step=jnp.where((status != metrics.status), step_time_index, metrics.event_step),
+        arrival_step=jnp.where(newly_arrived, step_time_index, metrics.arrival_step),
+        arrival_clock=jnp.where(newly_arrived, arrival_clock, metrics.arrival_clock),
+        clock=metrics.clock + params.control_dt * jnp.sum(moving),
+        min_robot_distance=jnp.where(
+            running, jnp.minimum(metrics.min_robot_distance, jnp.min(pair_distance)), metrics.min_robot_distance
+        ),
+        min_obstacle_clearance=jnp.minimum(
+            metrics.min_obstacle_clearance, jnp.min(jnp.where(moving, diags.static_clearance, metrics_lib.NO_DISTANCE))
+        ),
+        h_negative_steps=metrics.h_negative_steps + jnp.any(moving & (diags.barrier_value < 0)).astype(jnp.int32),
+        liveness_activations=metrics.liveness_activations + flagged.astype(jnp.int32),
+        qp_infeasible_steps=metrics.qp_infeasible_steps
+        + jnp.any(moving & ~diags.constraint_feasible).astype(jnp.int32),
+    )
+    new_carry = RolloutCarry(states, arrived, updated, carry.step + 1)
+    record = None
+    if config.record:
+        record = StepRecord(states.position, states.velocity, diags.barrier_value, flagged, arrived, status)
+    return new_carry, record
+
+
+def initial_carry(positions: Array, config: SimConfig) -> RolloutCarry:
+    """All robots at rest at ``positions`` (k, 3)."""
+    states = jax.vmap(rest_state)(positions)
+    return RolloutCarry(
+        states=states,
+        arrived=jnp.zeros((config.num_robots,), bool),
+        metrics=metrics_lib.initial_metrics(config.num_robots, positions.dtype),
+        step=jnp.asarray(0, jnp.int32),
+    )
+
+
+def rollout(positions: Array, scenario: Scenario, params: SimParams, config: SimConfig):
+    """Simulate one run from rest at ``positions`` (k, 3) for ``config.steps`` control steps.
+
+    Returns ``(metrics, final_states, records)``; ``records`` stacks :class:`StepRecord` over
+    steps when ``config.record`` (else None).
+    """
+
+    def scan_step(carry, _):
+        return control_step(carry, scenario, params, config)
+
+    carry, records = jax.lax.scan(scan_step, initial_carry(positions, config), None, length=config.steps)
+    return metrics_lib.finalize(carry.metrics), carry.states, records
