@@ -95,7 +95,8 @@ def test_matches_optax_halfspace_projection():
     np.testing.assert_allclose(ours, theirs, rtol=1e-12, atol=1e-12)
 
 
-finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+# XLA on CPU flushes subnormals to zero, so they are left out of the inputs
+finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, allow_subnormal=False)
 
 
 @settings(max_examples=300, deadline=None)
