@@ -1,0 +1,61 @@
+"""The command line: the sweep exactly as written, its outputs, errors, and a non-editable install."""
+
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
+def sweep(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "lpjax.sweep", *args], capture_output=True, text=True,
+                          env=ENV, cwd=cwd, timeout=600)
+
+
+def test_sweep_exactly_as_written(tmp_path):
+    out = tmp_path / "out"
+    result = sweep("liveness.thresh=0.1,0.3,0.5", "sim.steps=10", "mc.runs=3", "mc.chunk=4", f"hydra.run.dir={out}")
+    assert result.returncode == 0, result.stderr
+    runs = pd.read_parquet(out / "runs.parquet")
+    summary = pd.read_csv(out / "summary.csv")
+    assert len(runs) == 12 and len(summary) == 3
+    assert sorted(runs["liveness.thresh"].unique()) == [0.1, 0.3, 0.5]
+    for column in ("status", "nominal", "run", "seed", "arrival_time_0", "arrival_clock_1", "region_speed_0",
+                   "region_dspeed_1", "min_robot_distance", "min_obstacle_clearance", "h_negative_steps",
+                   "liveness_activations"):
+        assert column in runs.columns, column
+    assert runs.groupby("liveness.thresh").nominal.sum().tolist() == [1, 1, 1]
+    assert (out / "config.yaml").exists() and (out / "meta.json").exists()
+    assert "success_pct" in result.stdout
+
+
+def test_bad_value_is_one_line_exit_2_and_writes_nothing(tmp_path):
+    out = tmp_path / "bad"
+    result = sweep("liveness.thresh=0.1,-1", "sim.steps=5", f"hydra.run.dir={out}")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "liveness.thresh" in lines[0] and "-1" in lines[0], result.stderr
+    assert not out.exists()
+    result = sweep("scenario=nowhere", f"hydra.run.dir={out}")
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert not out.exists()
+
+
+def test_non_editable_install_finds_its_configs(tmp_path):
+    """`pip install .` (here into a target folder) ships conf/ as the package data lpjax.conf."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    target = tmp_path / "site"
+    install = subprocess.run([sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
+                              "--target", str(target), root], capture_output=True, text=True, timeout=600)
+    if install.returncode != 0:
+        pytest.fail(install.stderr)
+    env = {**ENV, "PYTHONPATH": str(target)}
+    result = subprocess.run([sys.executable, "-c", "import lpjax, lpjax.sweep as s; print(lpjax.__file__);"
+                             "from lpjax.sweep import expand_overrides, compose_points;"
+                             "print(compose_points(expand_overrides(['scenario=intersection'])[1])[0][0].scenario.name)"],
+                            capture_output=True, text=True, env=env, cwd=str(tmp_path), timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert str(target) in result.stdout and "intersection" in result.stdout
