@@ -64,8 +64,15 @@ def compose_points(points: list[GridPoint]):
 
     from lpjax.config import ConfigError, validate
 
+    from contextlib import nullcontext
+
+    from hydra.core.global_hydra import GlobalHydra
+
     configs = []
-    with initialize_config_module("lpjax.conf", version_base=None):
+    # inside a Hydra app (``-m`` jobs) the config search path is already set up
+    context = nullcontext() if GlobalHydra.instance().is_initialized() else initialize_config_module(
+        "lpjax.conf", version_base=None)
+    with context:
         for point in points:
             try:
                 cfg = compose("config", overrides=point.overrides, return_hydra_config=True)
