@@ -131,15 +131,15 @@ def run_group(configs, grid_keys, progress, record_dir=None):
     seeds = np.concatenate(seeds).astype(np.uint32)
     noises = np.concatenate(noises)
     nominal = np.concatenate(nominal)
-    outputs = []
-    started = time.perf_counter()
-    first_chunk_s = None
+    outputs, chunk_s = [], []
+    started = last = time.perf_counter()
     for _, _, (metrics, _) in batching.iterate_chunks(
         seeds, noises, nominal, stacked, scenario, config, int(first.mc.chunk), progress
     ):
         outputs.append(metrics)
-        if first_chunk_s is None:
-            first_chunk_s = time.perf_counter() - started
+        now = time.perf_counter()
+        chunk_s.append(now - last)
+        last = now
     metrics = jax.tree.map(lambda *x: np.concatenate(x), *outputs)
     control_dt = np.asarray(stacked.control_dt)
     rows = run_rows(metrics, control_dt)
@@ -154,7 +154,10 @@ def run_group(configs, grid_keys, progress, record_dir=None):
         {key: np.repeat([grid_value(cfg, key) for cfg, _ in configs], runs_per_point) for key in grid_keys}
     )
     frame = pd.concat([grid, meta, rows], axis=1)
-    timing = {"wall_s": time.perf_counter() - started, "first_chunk_s": first_chunk_s, "runs": len(seeds)}
+    # the first chunk pays the compile: estimate it as the first chunk's excess over the others
+    compile_s = chunk_s[0] - float(np.mean(chunk_s[1:])) if len(chunk_s) > 1 else None
+    timing = {"wall_s": time.perf_counter() - started, "chunk_s": chunk_s, "compile_s_estimate": compile_s,
+              "runs": len(seeds), "steps": int(first.sim.steps), "robots": config.num_robots}
     records = None
     if record_dir is not None and len(first.record):
         records = record_runs(configs, scenario, config, stacked, seeds, noises, nominal, runs_per_point)
