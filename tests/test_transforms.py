@@ -1,6 +1,7 @@
 """Every public function: the same result jitted and not, unbatched and with batch dims (2, 1)."""
 
 import functools
+import zlib
 
 import jax
 import jax.numpy as jnp
@@ -69,15 +70,30 @@ CASES = {
 }
 
 
-def assert_trees_close(a, b):
+def rounding_tolerance(name, args):
+    """Absolute tolerance for batched vs unbatched (XLA may sum in another order).
+
+    1e-12 for everything but the quadratic fit, whose coefficients are a 216-term dot product
+    with weights up to |op|_inf ~ 1e4 (1 / offset^2): a reordering can move them by up to
+    216 * eps * |op|_inf * max|h| (the worst-case floating-point summation bound).
+    """
+    if name != "barrier.barrier_quadratic_fit":
+        return 1e-12
+    query, point_cloud_ = args
+    h_max = float(np.max(np.sum((np.asarray(point_cloud_.points) - np.asarray(query)) ** 2, axis=1))) + 0.1
+    operator_norm = np.abs(barrier.quadratic_fit_operator()).sum(axis=1).max()
+    return max(1e-12, 216 * np.finfo(np.float64).eps * operator_norm * h_max)
+
+
+def assert_trees_close(a, b, atol=1e-12):
     for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=atol)
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_jit_and_batch_consistency(name):
     fn, makers = CASES[name]
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))  # str hash() varies between processes
     samples = [[make(rng) for make in makers] for _ in range(2)]
     expected = [fn(*args) for args in samples]
     assert_trees_close(jax.jit(fn)(*samples[0]), expected[0])
@@ -85,4 +101,5 @@ def test_jit_and_batch_consistency(name):
     stacked = [jax.tree.map(lambda a, b: jnp.stack([a, b])[:, None], x, y) for x, y in zip(*samples)]
     batched = jax.jit(jax.vmap(jax.vmap(fn)))(*stacked)
     for i in range(2):
-        assert_trees_close(jax.tree.map(lambda x: x[i, 0], batched), expected[i])
+        atol = rounding_tolerance(name, samples[i])
+        assert_trees_close(jax.tree.map(lambda x: x[i, 0], batched), expected[i], atol)
