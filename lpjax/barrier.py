@@ -51,13 +51,14 @@ def squared_distances(query: Array, cloud: PointCloud) -> Array:
     return jnp.where(cloud.mask, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype))
 
 
-def nearest_point(query: Array, cloud: PointCloud) -> tuple[Array, Array]:
+def nearest_point(query: Array, cloud: PointCloud, d2: Array | None = None) -> tuple[Array, Array]:
     """Nearest valid point (3,) of ``cloud`` to ``query`` (3,) and its squared distance.
 
     Ties go to the lowest index. For an empty cloud the point is ``query`` itself and the
-    squared distance is ``EMPTY_CLOUD_SQUARED_DISTANCE``.
+    squared distance is ``EMPTY_CLOUD_SQUARED_DISTANCE``. ``d2``: the
+    :func:`squared_distances` of ``query``, when the caller already has them.
     """
-    d2 = squared_distances(query, cloud)
+    d2 = squared_distances(query, cloud) if d2 is None else d2
     index = jnp.argmin(d2)
     empty = ~jnp.any(cloud.mask)
     point = jnp.where(empty, query, cloud.points[index])
@@ -72,7 +73,9 @@ def barrier_value(query: Array, cloud: PointCloud, delta: Array) -> Array:
 HESSIANS = ("point", "plane")
 
 
-def barrier_analytic(query: Array, cloud: PointCloud, delta: Array, hessian: str = "point") -> BarrierInfo:
+def barrier_analytic(
+    query: Array, cloud: PointCloud, delta: Array, hessian: str = "point", d2: Array | None = None
+) -> BarrierInfo:
     """h and grad h = 2 (q - p*) from the nearest point p*, with one of two Hessians (static choice):
 
     - ``"point"``: 2 I, the exact Hessian of |q - p*|^2 for a fixed nearest point. Along a densely
@@ -81,8 +84,10 @@ def barrier_analytic(query: Array, cloud: PointCloud, delta: Array, hessian: str
       CBF built on it over-predicts h'' and lets a robot sliding past an obstacle cut into it;
     - ``"plane"``: 2 n n^T with n = (q - p*)/|q - p*|, the Hessian of the squared distance to the
       tangent plane at p*: a lower bound for convex obstacles, hence conservative there.
+
+    ``d2``: the :func:`squared_distances` of ``query``, when the caller already has them.
     """
-    point, d2 = nearest_point(query, cloud)
+    point, d2 = nearest_point(query, cloud, d2)
     dtype = query.dtype
     offset = query - point
     if hessian == "point":
@@ -131,14 +136,16 @@ def quadratic_derivatives(coefficients: Array) -> tuple[Array, Array]:
     return c[6:9], hessian
 
 
-def barrier_quadratic_fit(query: Array, cloud: PointCloud, delta: Array) -> BarrierInfo:
-    """h exact, grad h and hess h from the released code's 216-point local quadratic fit."""
+def barrier_quadratic_fit(query: Array, cloud: PointCloud, delta: Array, d2: Array | None = None) -> BarrierInfo:
+    """h exact, grad h and hess h from the released code's 216-point local quadratic fit.
+
+    ``d2``: the :func:`squared_distances` of ``query``, when the caller already has them."""
     dtype = query.dtype
     offsets = jnp.asarray(fit_offsets(), dtype)
     operator = jnp.asarray(quadratic_fit_operator(), dtype)
     samples = jax.vmap(lambda q: barrier_value(q, cloud, delta))(query + offsets)
     gradient, hessian = quadratic_derivatives(operator @ samples)
-    point, d2 = nearest_point(query, cloud)
+    point, d2 = nearest_point(query, cloud, d2)
     return BarrierInfo(
         value=d2 - delta**2, gradient=gradient, hessian=hessian, nearest_point=point, clearance=jnp.sqrt(d2)
     )

@@ -148,13 +148,14 @@ def robot_command(
     """Thrust, moment and diagnostics of robot ``robot`` given what it sees in ``states``."""
     state = jax.tree.map(lambda x: x[robot], states)
     cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
+    # one distance pass serves the barrier and the static clearance (static points come first)
+    d2 = barrier_lib.squared_distances(state.position, cloud)
     if config.derivatives == "analytic":
-        barrier = barrier_lib.barrier_analytic(state.position, cloud, params.delta, config.hessian)
+        barrier = barrier_lib.barrier_analytic(state.position, cloud, params.delta, config.hessian, d2)
     else:
-        barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta)
+        barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta, d2)
     num_static = scenario.static_cloud.points.shape[0]
-    static_cloud = PointCloud(cloud.points[:num_static], cloud.mask[:num_static])
-    static_clearance = jnp.sqrt(jnp.min(barrier_lib.squared_distances(state.position, static_cloud)))
+    static_clearance = jnp.sqrt(jnp.min(d2[:num_static]))
 
     plant = params.plant
     reference_velocity = goal_velocity_reference(
