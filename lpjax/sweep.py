@@ -57,16 +57,15 @@ def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
 
 def compose_points(points: list[GridPoint]):
     """Compose and validate every grid point's config before anything compiles."""
+    from contextlib import nullcontext
+
     from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     from lpjax.config import ConfigError, validate
-
-    from contextlib import nullcontext
-
-    from hydra.core.global_hydra import GlobalHydra
 
     configs = []
     # inside a Hydra app (``-m`` jobs) the config search path is already set up
@@ -75,10 +74,9 @@ def compose_points(points: list[GridPoint]):
     with context:
         for point in points:
             try:
-                cfg = compose("config", overrides=point.overrides, return_hydra_config=True)
-                hydra_cfg = cfg.hydra
-                with_hydra = cfg
-                cfg = OmegaConf.masked_copy(with_hydra, [k for k in with_hydra.keys() if k != "hydra"])
+                composed = compose("config", overrides=point.overrides, return_hydra_config=True)
+                hydra_cfg = composed.hydra
+                cfg = OmegaConf.masked_copy(composed, [k for k in composed.keys() if k != "hydra"])
                 OmegaConf.resolve(cfg)
             except (HydraException, OmegaConfBaseException) as error:
                 raise ConfigError(str(error).strip().splitlines()[0]) from None
@@ -121,7 +119,7 @@ def run_group(configs, grid_keys, progress, record_dir=None):
     scenario = scenario_from_config(first)
     config = sim_config_from_config(first)
     runs_per_point = int(first.mc.runs) + 1
-    params, seeds, noises, nominal, frames = [], [], [], [], []
+    params, seeds, noises, nominal = [], [], [], []
     for cfg, _ in configs:
         params.append(sim_params_from_config(cfg))
         seeds.append([run_seed(cfg.mc.seed, i) for i in range(runs_per_point)])

@@ -1,7 +1,5 @@
 """Multi-robot rollout: CBF keeps a free-space pair apart, batch-independence, trace-once sweeps."""
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
