@@ -24,6 +24,8 @@ nominal:
   taper_distance: 0.5    # [m] the reference speed tapers linearly inside this distance of the goal
   state_weight: 1.0      # LQR Q = state_weight * I6
   input_weight: 1.0      # LQR R = input_weight * I3
+  reference_end_time: 20.0        # rebuilt cosine reference (fidelity.reference_trajectory=rebuilt_cosine):
+  reference_horizon_divisor: 4.0  #   horizon Ts = (reference_end_time - t) / reference_horizon_divisor
 
 tracking:
   attitude_gain: 0.08    # K_R

@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from lpjax.liveness import threshold_from_zeta
 from lpjax.nominal import make_nominal_gains
 from lpjax.plant import make_plant_params
-from lpjax.rollout import SimConfig, SimParams
+from lpjax.rollout import PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS, SimConfig, SimParams
 from lpjax.scenario import Scenario, make_scenario
 from lpjax.tracking import make_tracking_gains
 
@@ -33,6 +33,9 @@ DYNAMIC_KEYS = frozenset(
         "nominal.taper_distance",
         "nominal.state_weight",
         "nominal.input_weight",
+        "nominal.reference_end_time",
+        "nominal.reference_horizon_divisor",
+        "fidelity.divide_by_mass",
         "tracking.attitude_gain",
         "tracking.rate_gain",
         "cbf.delta",
@@ -99,6 +102,18 @@ def validate(cfg: DictConfig) -> None:
              cfg.fidelity.derivatives, "one of ['analytic', 'quadratic_fit']")
     _require(cfg.fidelity.hessian in ("point", "plane"), "fidelity.hessian", cfg.fidelity.hessian,
              "one of ['point', 'plane']")
+    _require(number("nominal.reference_horizon_divisor") > 0, "nominal.reference_horizon_divisor",
+             cfg.nominal.reference_horizon_divisor, "> 0")
+    number("nominal.reference_end_time")
+    for key, allowed in (("fidelity.reference_trajectory", REFERENCE_TRAJECTORIES),
+                         ("fidelity.perturbation", PERTURBATIONS), ("fidelity.yielding_robot", YIELDING_ROBOTS)):
+        value = OmegaConf.select(cfg, key)
+        _require(value in allowed, key, value, f"one of {list(allowed)}")
+    for key in ("fidelity.divide_by_mass", "fidelity.stale_neighbors", "fidelity.stop_at_collision",
+                "fidelity.normalize_desired_y", "fidelity.planar_clamp", "fidelity.liveness_fold",
+                "fidelity.liveness_approaching_only"):
+        value = OmegaConf.select(cfg, key)
+        _require(isinstance(value, bool), key, value, "true or false")
     dtype_of(cfg)
     record = OmegaConf.to_container(cfg.record) if OmegaConf.is_list(cfg.record) else cfg.record
     _require(isinstance(record, list) and all(isinstance(r, int) and 0 <= r <= cfg.mc.runs for r in record),
@@ -138,6 +153,11 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         liveness_approaching_only=bool(cfg.fidelity.liveness_approaching_only),
         normalize_y=bool(cfg.fidelity.normalize_desired_y),
         record=record,
+        reference_trajectory=str(cfg.fidelity.reference_trajectory),
+        stale_neighbors=bool(cfg.fidelity.stale_neighbors),
+        perturbation=str(cfg.fidelity.perturbation),
+        yielding_robot=str(cfg.fidelity.yielding_robot),
+        stop_at_collision=bool(cfg.fidelity.stop_at_collision),
     )
 
 
@@ -153,6 +173,7 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         gravity=cfg.plant.gravity,
         substep_dt=cfg.sim.control_dt / cfg.sim.substeps,
         dtype=dtype,
+        divide_by_mass=bool(cfg.fidelity.divide_by_mass),
     )
     return SimParams(
         plant=plant,
@@ -167,6 +188,8 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         speed_floor=scalar(cfg.liveness.speed_floor),
         preferred_speed=scalar(cfg.nominal.preferred_speed),
         taper_distance=scalar(cfg.nominal.taper_distance),
+        reference_end_time=scalar(cfg.nominal.reference_end_time),
+        reference_horizon_divisor=scalar(cfg.nominal.reference_horizon_divisor),
         control_dt=scalar(cfg.sim.control_dt),
         arrival_radius=scalar(cfg.metrics.arrival_radius),
         collision_distance=scalar(cfg.metrics.collision_distance),

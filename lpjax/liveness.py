@@ -16,6 +16,9 @@ point; the robot made slower "yields". The heading is untouched: each robot scal
 reference speed by s_new / s (applied through the control input, never by writing the state).
 An exact tie (s_i == s_j) is broken by robot index: the lower index yields, as in the released
 code, where robot 0 is the one perturbed.
+
+The released code instead always perturbs robot 0 and writes its velocity state after every
+sub-step (:func:`velocity_state_perturbation`), driving |v_0| to |v_1| / zeta.
 """
 
 from __future__ import annotations
@@ -79,24 +82,47 @@ class SpeedProjection(NamedTuple):
     distance: Array
 
 
+def project_to_cone(speed_fast: Array, speed_slow: Array, zeta: Array) -> tuple[Array, Array]:
+    """Nearest point of the cone {s_fast >= zeta s_slow} to (s_fast, s_slow) (unchanged if inside).
+
+    Outside, the joint speed moves along the cone boundary's normal (1, -zeta): the fast robot
+    speeds up and the slow one slows down. Returns (new_fast, new_slow).
+    """
+    margin = speed_fast - zeta * speed_slow
+    step = jnp.maximum(-margin, 0.0) / (1.0 + zeta**2)
+    return speed_fast + step, speed_slow - zeta * step
+
+
 def project_to_liveness_set(speed_i: Array, speed_j: Array, zeta: Array) -> SpeedProjection:
     """Nearest point of {s_i >= zeta s_j} U {s_j >= zeta s_i} to (s_i, s_j), speeds >= 0, zeta >= 1."""
-    norm = jnp.sqrt(1.0 + zeta**2)
-    # signed margins of the two half-planes; the projection on a violated one moves along its normal
-    margin_i_fast = speed_i - zeta * speed_j  # >= 0: i fast enough, j yields
-    margin_j_fast = speed_j - zeta * speed_i  # >= 0: j fast enough, i yields
-    live = (margin_i_fast >= 0) | (margin_j_fast >= 0)
-    # distances to each cone's boundary; ties (equal speeds) -> robot i (lower index) yields
-    j_yields = -margin_i_fast < -margin_j_fast
-    step_i_fast = -margin_i_fast / (norm**2)
-    step_j_fast = -margin_j_fast / (norm**2)
-    projected_i_fast = jnp.stack([speed_i + step_i_fast, speed_j - zeta * step_i_fast])
-    projected_j_fast = jnp.stack([speed_i - zeta * step_j_fast, speed_j + step_j_fast])
-    projected = jnp.where(j_yields, projected_i_fast, projected_j_fast)
+    # the nearer cone is the one whose boundary is violated less; ties (equal speeds) -> robot i
+    # (lower index) yields
+    j_yields = -(speed_i - zeta * speed_j) < -(speed_j - zeta * speed_i)
+    i_fast = jnp.stack(project_to_cone(speed_i, speed_j, zeta))
+    j_fast_j, j_fast_i = project_to_cone(speed_j, speed_i, zeta)
+    projected = jnp.where(j_yields, i_fast, jnp.stack([j_fast_i, j_fast_j]))
     original = jnp.stack([speed_i, speed_j])
-    speeds = jnp.where(live, original, projected)
     yielding = jnp.where(j_yields, 1, 0)
-    return SpeedProjection(speeds=speeds, yielding=yielding, distance=safe_norm(speeds - original))
+    return SpeedProjection(speeds=projected, yielding=yielding, distance=safe_norm(projected - original))
+
+
+#: The released code's epsilon in the velocity-state perturbation [m/s].
+VELOCITY_PERTURBATION_EPSILON = 1e-6
+
+
+def velocity_state_perturbation(velocity: Array, partner_speed: Array, zeta: Array) -> Array:
+    """The released code's perturbation of the yielding robot's velocity state (3,) [m/s].
+
+    With c = (|v|, s_partner) and the unit ray d = (1, zeta) / |(1, zeta)| of the boundary
+    |v| = s_partner / zeta, the joint speed is projected on the ray and v rescaled to its first
+    component: v <- v ((c . d) d)_0 / (|v| + 1e-6). Direction kept; repeated (the code applies it
+    after every RK4 sub-step) |v| converges to s_partner / zeta, slowing the robot down or
+    speeding it up. (The code writes the factor as zeta_code = 0.33 = 1 / zeta.)
+    """
+    speed = safe_norm(velocity)
+    norm2 = 1.0 + zeta**2
+    target = (speed + zeta * partner_speed) / norm2  # ((c . d) d)_0
+    return velocity * (target / (speed + VELOCITY_PERTURBATION_EPSILON))
 
 
 def speed_scale(new_speed: Array, speed: Array, floor: Array) -> Array:

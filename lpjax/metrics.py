@@ -25,7 +25,8 @@ NO_DISTANCE = 1e9
 class RunMetrics(NamedTuple):
     """Accumulated metrics of one run (k robots). Times in s, distances in m, speeds in m/s.
 
-    status; robot_collision, obstacle_collision (which collision ended the run); event_step (step of the status change, -1 if none); arrival_step (k,) (-1: never);
+    status; robot_collision, obstacle_collision (which collisions happened); event_step (step of the
+    status change or, when runs go on after a collision, of the first collision; -1 if none); arrival_step (k,) (-1: never);
     arrival_clock (k,): the paper's shared clock at arrival; clock: that clock now (it advances
     one control period per moving robot, 0.04 s per two-robot step); region_* (k,): sums and
     counts of speed and |change of speed| inside the constrained region; previous_speed,
@@ -107,5 +108,10 @@ def next_status(status: Array, non_finite: Array, collided: Array, all_arrived: 
 
 
 def finalize(metrics: RunMetrics) -> RunMetrics:
-    """Close a run after the last step: still running means deadlock (timeout)."""
-    return metrics._replace(status=jnp.where(metrics.status == RUNNING, DEADLOCK, metrics.status).astype(jnp.int32))
+    """Close a run after the last step: still running means deadlock (timeout); a run that
+    collided but was simulated on (no stop at collision) is a collision whatever came after,
+    unless it failed numerically."""
+    status = jnp.where(metrics.status == RUNNING, DEADLOCK, metrics.status)
+    collided = metrics.robot_collision | metrics.obstacle_collision
+    status = jnp.where(collided & ((status == SUCCESS) | (status == DEADLOCK)), COLLISION, status)
+    return metrics._replace(status=status.astype(jnp.int32))

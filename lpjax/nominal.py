@@ -86,6 +86,18 @@ def cosine_reference(time: Array, start: Array, goal: Array, horizon: Array):
     )
 
 
+def rebuilt_cosine_reference(time: Array, stale_start: Array, goal: Array, end_time: Array, divisor: Array):
+    """The released code's reference: a cosine blend rebuilt every control step.
+
+    Rebuilt at the shared clock ``time`` [s] from ``stale_start`` (3,) (the robot's position one
+    step earlier) to ``goal`` over the horizon Ts = (end_time - time) / divisor (20 and 4 in the
+    code) and evaluated at ``time``; once time > Ts (t > 4 s in the code) it is the goal as a
+    plain set-point. Returns (x_d, v_d, a_d), each (3,).
+    """
+    horizon = (end_time - time) / divisor
+    return cosine_reference(time, stale_start, goal, horizon)
+
+
 def goal_velocity_reference(position: Array, goal: Array, preferred_speed: Array, taper_distance: Array) -> Array:
     """Velocity reference (3,) [m/s] toward ``goal`` at ``preferred_speed``, tapering near it.
 

@@ -6,13 +6,17 @@ f >= 0 [N] along the body z axis and body moment M [N m].
 
     p' = v,   m v' = f R e3 - m g e3,   R' = R hat(omega),   I omega' = M - omega x I omega.
 
+``PlantParams.acceleration_divisor`` is the mass (consistent physics) or 1 (the released code,
+which omits the division, so every acceleration but hover is m times too large):
+v' = (f R e3 - m g e3) / acceleration_divisor.
+
 The control is held for one control step (zero-order hold) and integrated with classic RK4
 in ``substeps`` equal sub-steps. All functions act on one robot; batch with ``jax.vmap``.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,7 +39,8 @@ class PlantParams(NamedTuple):
     """Dynamic (traced) physical parameters of the plant.
 
     mass [kg] scalar; inertia (3, 3) [kg m^2]; inertia_inverse (3, 3); gravity [m/s^2] scalar;
-    substep_dt [s] scalar, the RK4 step.
+    substep_dt [s] scalar, the RK4 step; acceleration_divisor [kg] scalar: the force is divided
+    by it to give the acceleration (the mass, or 1 for the released code's plant).
     """
 
     mass: Array
@@ -43,6 +48,7 @@ class PlantParams(NamedTuple):
     inertia_inverse: Array
     gravity: Array
     substep_dt: Array
+    acceleration_divisor: Array
 
 
 def make_plant_params(
@@ -51,8 +57,12 @@ def make_plant_params(
     gravity: float = 9.81,
     substep_dt: float = 1e-3,
     dtype=jnp.float32,
+    divide_by_mass: bool = True,
 ) -> PlantParams:
-    """Build :class:`PlantParams`; a scalar ``inertia`` means ``inertia * I3``."""
+    """Build :class:`PlantParams`; a scalar ``inertia`` means ``inertia * I3``.
+
+    ``divide_by_mass=False`` gives the released code's plant, v' = f R e3 - m g e3.
+    """
     inertia_matrix = np.asarray(inertia, dtype=np.float64)
     if inertia_matrix.ndim == 0:
         inertia_matrix = float(inertia_matrix) * np.eye(3)
@@ -64,6 +74,7 @@ def make_plant_params(
         inertia_inverse=jnp.asarray(np.linalg.inv(inertia_matrix), dtype),
         gravity=jnp.asarray(gravity, dtype),
         substep_dt=jnp.asarray(substep_dt, dtype),
+        acceleration_divisor=jnp.asarray(mass if divide_by_mass else 1.0, dtype),
     )
 
 
@@ -79,7 +90,7 @@ def state_derivative(state: QuadState, thrust: Array, moment: Array, params: Pla
     dtype = state.position.dtype
     e3 = jnp.array([0.0, 0.0, 1.0], dtype)
     body_z = state.rotation[:, 2]
-    acceleration = thrust * body_z / params.mass - params.gravity * e3
+    acceleration = (thrust * body_z - params.mass * params.gravity * e3) / params.acceleration_divisor
     omega = state.angular_velocity
     angular_acceleration = params.inertia_inverse @ (moment - jnp.cross(omega, params.inertia @ omega))
     return QuadState(
@@ -118,10 +129,13 @@ def advance(
     substeps: int,
     planar: bool = False,
     record_substeps: bool = False,
+    after_substep: Callable[[QuadState], QuadState] | None = None,
 ):
     """Advance one control step: ``substeps`` RK4 steps of ``params.substep_dt`` with the input held.
 
-    ``substeps`` and ``planar`` are static. Returns the final state, or with
+    ``substeps``, ``planar`` and ``after_substep`` are static. ``after_substep`` (state -> state)
+    is applied after every sub-step (after the planar clamp): the released code's liveness
+    perturbation writes the velocity state there. Returns the final state, or with
     ``record_substeps`` the pair ``(final_state, states)`` where ``states`` stacks the state
     after every sub-step along a leading axis of length ``substeps``.
     """
@@ -130,6 +144,8 @@ def advance(
         nxt = rk4_step(current, thrust, moment, params, params.substep_dt)
         if planar:
             nxt = clamp_to_plane(nxt)
+        if after_substep is not None:
+            nxt = after_substep(nxt)
         return nxt, (nxt if record_substeps else None)
 
     final, trajectory = jax.lax.scan(substep, state, None, length=substeps)

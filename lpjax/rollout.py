@@ -29,8 +29,14 @@ from jax import Array
 from lpjax import barrier as barrier_lib
 from lpjax import metrics as metrics_lib
 from lpjax.cloud import PointCloud
-from lpjax.liveness import deadlock_flag, project_to_liveness_set, speed_scale
-from lpjax.nominal import NominalGains, goal_velocity_reference, nominal_force
+from lpjax.liveness import (
+    deadlock_flag,
+    project_to_cone,
+    project_to_liveness_set,
+    speed_scale,
+    velocity_state_perturbation,
+)
+from lpjax.nominal import NominalGains, goal_velocity_reference, nominal_force, rebuilt_cosine_reference
 from lpjax.plant import PlantParams, QuadState, advance, rest_state
 from lpjax.qp import solve_halfspace_qp
 from lpjax.scenario import Scenario
@@ -38,6 +44,9 @@ from lpjax.tracking import TrackingGains, force_tracking
 
 ORDERS = ("sequential", "simultaneous")
 DERIVATIVES = ("analytic", "quadratic_fit")
+REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
+PERTURBATIONS = ("speed_reference", "velocity_state")
+YIELDING_ROBOTS = ("slower", "lower_index")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -56,6 +65,11 @@ class SimConfig:
     liveness_approaching_only: bool = True
     normalize_y: bool = True
     record: bool = False
+    reference_trajectory: str = "goal_velocity"
+    stale_neighbors: bool = False
+    perturbation: str = "speed_reference"
+    yielding_robot: str = "slower"
+    stop_at_collision: bool = True
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -64,6 +78,13 @@ class SimConfig:
             raise ValueError(f"cbf.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
         if self.hessian not in barrier_lib.HESSIANS:
             raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
+        for key, value, allowed in (
+            ("fidelity.reference_trajectory", self.reference_trajectory, REFERENCE_TRAJECTORIES),
+            ("fidelity.perturbation", self.perturbation, PERTURBATIONS),
+            ("fidelity.yielding_robot", self.yielding_robot, YIELDING_ROBOTS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{key}: {value!r} is not one of {allowed}")
 
 
 class SimParams(NamedTuple):
@@ -72,8 +93,9 @@ class SimParams(NamedTuple):
     delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; liveness_threshold
     [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
     epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
-    taper_distance [m] of the goal-velocity reference; control_dt [s]; arrival_radius,
-    collision_distance, robot_radius [m].
+    taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
+    reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
+    control_dt [s]; arrival_radius, collision_distance, robot_radius [m].
     """
 
     plant: PlantParams
@@ -88,6 +110,8 @@ class SimParams(NamedTuple):
     speed_floor: Array
     preferred_speed: Array
     taper_distance: Array
+    reference_end_time: Array
+    reference_horizon_divisor: Array
     control_dt: Array
     arrival_radius: Array
     collision_distance: Array
@@ -106,9 +130,25 @@ class RobotDiagnostics(NamedTuple):
 
 class RolloutCarry(NamedTuple):
     states: QuadState  # leading axis k
+    previous_positions: Array  # (k, 3): positions at the start of the previous step
     arrived: Array  # (k,) bool
     metrics: metrics_lib.RunMetrics
     step: Array
+
+
+class LivenessDecision(NamedTuple):
+    """The liveness step's outcome for one control step of one run (k robots).
+
+    flagged (): any pair flagged; speed_factor (k,): factor on each robot's reference speed
+    (``perturbation="speed_reference"``); yields (k,) bool: the robot yields in a flagged pair;
+    partner (k,) int: the partner it yields to (the slowest such one), whose current speed the
+    velocity-state perturbation reads.
+    """
+
+    flagged: Array
+    speed_factor: Array
+    yields: Array
+    partner: Array
 
 
 class StepRecord(NamedTuple):
@@ -138,16 +178,24 @@ def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Sc
 
 def robot_command(
     robot: Array,
-    states: QuadState,
+    state: QuadState,
+    view_positions: Array,
     present: Array,
     speed_factor: Array,
+    reference_time: Array,
+    stale_start: Array,
     scenario: Scenario,
     params: SimParams,
     config: SimConfig,
 ):
-    """Thrust, moment and diagnostics of robot ``robot`` given what it sees in ``states``."""
-    state = jax.tree.map(lambda x: x[robot], states)
-    cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
+    """Thrust, moment and diagnostics of robot ``robot`` in ``state``.
+
+    ``view_positions`` (k, 3): where it sees the other robots (their spheres enter its cloud);
+    ``speed_factor``: the liveness factor on its reference speed; ``reference_time`` [s]: the
+    shared clock at its turn and ``stale_start`` (3,): its position one step earlier (both only
+    used by the rebuilt cosine reference).
+    """
+    cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
     # one distance pass serves the barrier and the static clearance (static points come first)
     d2 = barrier_lib.squared_distances(state.position, cloud)
     if config.derivatives == "analytic":
@@ -158,15 +206,24 @@ def robot_command(
     static_clearance = jnp.sqrt(jnp.min(d2[:num_static]))
 
     plant = params.plant
-    reference_velocity = goal_velocity_reference(
-        state.position, scenario.goals[robot], params.preferred_speed * speed_factor[robot], params.taper_distance
-    )
+    goal = scenario.goals[robot]
+    if config.reference_trajectory == "goal_velocity":
+        reference_position = state.position
+        reference_velocity = goal_velocity_reference(
+            state.position, goal, params.preferred_speed * speed_factor, params.taper_distance
+        )
+        reference_acceleration = jnp.zeros_like(state.position)
+    else:
+        reference_position, reference_velocity, reference_acceleration = rebuilt_cosine_reference(
+            reference_time, stale_start, goal, params.reference_end_time, params.reference_horizon_divisor
+        )
+        reference_velocity = speed_factor * reference_velocity
     force_nominal = nominal_force(
         state.position,
         state.velocity,
-        state.position,
+        reference_position,
         reference_velocity,
-        jnp.zeros_like(state.position),
+        reference_acceleration,
         params.nominal_gains,
         plant.mass,
         plant.gravity,
@@ -179,11 +236,13 @@ def robot_command(
     return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, qp.active, qp.feasible)
 
 
-def liveness_speed_factors(states: QuadState, moving: Array, params: SimParams, config: SimConfig):
-    """Reference-speed factors (k,) from the liveness step, and whether any pair was flagged.
+def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
+    """The liveness step from the states at step start, for all pairs of moving robots.
 
-    All pairs of moving robots are checked; a robot in several flagged pairs takes the smallest
-    factor (it yields to anyone it must yield to).
+    A flagged pair's joint speed is projected on the liveness set; which robot yields is
+    ``config.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
+    index) or ``"lower_index"`` (the released code: the lower index always yields). A robot in
+    several flagged pairs takes the smallest factor (it yields to anyone it must yield to).
     """
     k = states.position.shape[0]
     relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
@@ -206,16 +265,42 @@ def liveness_speed_factors(states: QuadState, moving: Array, params: SimParams, 
     speed = jnp.linalg.norm(states.velocity, axis=-1)
     low = jnp.minimum(index[:, None], index[None, :])
     high = jnp.maximum(index[:, None], index[None, :])
-    projection = project_to_liveness_set(speed[low], speed[high], params.liveness_zeta)
-    new_speed = jnp.where(index[:, None] == low, projection.speeds[0], projection.speeds[1])
+    is_low = index[:, None] == low
+    if config.yielding_robot == "slower":
+        projection = project_to_liveness_set(speed[low], speed[high], params.liveness_zeta)
+        new_low, new_high = projection.speeds[0], projection.speeds[1]
+        low_yields = projection.yielding == 0
+    else:
+        new_high, new_low = project_to_cone(speed[high], speed[low], params.liveness_zeta)
+        low_yields = jnp.ones_like(flag)
+    new_speed = jnp.where(is_low, new_low, new_high)
     factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
     factor = jnp.min(jnp.where(flag, factor, jnp.inf), axis=1)
     factor = jnp.where(jnp.isfinite(factor), factor, 1.0)
-    return factor, jnp.any(flag)
+    yields_to = flag & (is_low == low_yields)
+    partner = jnp.argmin(jnp.where(yields_to, speed[None, :], jnp.inf), axis=1)
+    return LivenessDecision(jnp.any(flag), factor, jnp.any(yields_to, axis=1), partner)
 
 
 def _finite(tree) -> Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
+
+
+def view_positions(robot: Array, loop_positions: Array, carry: RolloutCarry, config: SimConfig) -> Array:
+    """Where robot ``robot`` sees the others (k, 3) when it moves.
+
+    Fresh (``stale_neighbors=False``): their current positions, ``loop_positions`` (in
+    sequential order the robots before it have already moved). Stale (the released code): each
+    other robot one move late -- the robots before it at their step-start positions, the robots
+    after it at their positions from the start of the previous step (simultaneous order: all at
+    the previous step's).
+    """
+    if not config.stale_neighbors:
+        return loop_positions
+    if config.order == "simultaneous":
+        return carry.previous_positions
+    before = jnp.arange(config.num_robots) < robot
+    return jnp.where(before[:, None], carry.states.position, carry.previous_positions)
 
 
 def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, config: SimConfig):
@@ -225,17 +310,48 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     running = metrics.status == metrics_lib.RUNNING
     present = ~carry.arrived
     moving = present & running
+    dtype = carry.states.position.dtype
 
     if config.liveness:
-        speed_factor, flagged = liveness_speed_factors(carry.states, moving, params, config)
-        flagged = flagged & running
+        decision = liveness_decision(carry.states, moving, params, config)
+        decision = decision._replace(flagged=decision.flagged & running)
     else:
-        speed_factor, flagged = jnp.ones((k,), carry.states.position.dtype), jnp.asarray(False)
+        decision = LivenessDecision(
+            jnp.asarray(False), jnp.ones((k,), dtype), jnp.zeros((k,), bool), jnp.zeros((k,), jnp.int32)
+        )
+    if config.perturbation == "speed_reference":
+        speed_factor = decision.speed_factor
+    else:
+        speed_factor = jnp.ones((k,), dtype)
+    # the shared clock at each robot's turn: one control period per moving robot before it
+    turn_clock = metrics.clock + params.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
 
-    def move(robot, seen_states):
-        thrust, moment, diag = robot_command(robot, seen_states, present, speed_factor, scenario, params, config)
-        state = jax.tree.map(lambda x: x[robot], seen_states)
-        new_state = advance(state, thrust, moment, params.plant, config.substeps, config.planar)
+    def move(robot, loop_states):
+        state = jax.tree.map(lambda x: x[robot], loop_states)
+        thrust, moment, diag = robot_command(
+            robot,
+            state,
+            view_positions(robot, loop_states.position, carry, config),
+            present,
+            speed_factor[robot],
+            turn_clock[robot],
+            carry.previous_positions[robot],
+            scenario,
+            params,
+            config,
+        )
+        after_substep = None
+        if config.perturbation == "velocity_state" and config.liveness:
+            perturbed = decision.yields[robot]
+            partner_speed = jnp.linalg.norm(loop_states.velocity[decision.partner[robot]])
+
+            def after_substep(sub):
+                scaled = velocity_state_perturbation(sub.velocity, partner_speed, params.liveness_zeta)
+                return sub._replace(velocity=jnp.where(perturbed, scaled, sub.velocity))
+
+        new_state = advance(
+            state, thrust, moment, params.plant, config.substeps, config.planar, after_substep=after_substep
+        )
         finite = _finite((new_state, thrust, moment))
         keep = moving[robot] & finite
         new_state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)
@@ -250,7 +366,6 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
             diags = jax.tree.map(lambda d, n: d.at[robot].set(n), diags, diag)
             return states, diags, finite.at[robot].set(ok)
 
-        dtype = carry.states.position.dtype
         empty_diag = RobotDiagnostics(
             jnp.zeros((k,), dtype), jnp.zeros((k,), dtype), jnp.zeros((k,), bool), jnp.ones((k,), bool)
         )
@@ -275,7 +390,8 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     robot_collision = jnp.any(pair_distance < params.collision_distance)
     # a robot whose body (radius robot_radius) reaches into the static cloud has hit an obstacle
     obstacle_collision = jnp.any(moving & (diags.static_clearance < params.robot_radius))
-    collided = robot_collision | obstacle_collision
+    collided = (robot_collision | obstacle_collision) & running
+    first_collision = collided & ~(metrics.robot_collision | metrics.obstacle_collision)
     # the shared clock advances one control period per moving robot, in order
     order_rank = jnp.cumsum(moving.astype(metrics.clock.dtype))
     arrival_clock = metrics.clock + params.control_dt * order_rank
@@ -284,12 +400,17 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     speed = jnp.linalg.norm(states.velocity, axis=-1)
     in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)
     updated = metrics_lib.update_region_metrics(metrics, speed, in_region, moving)
-    status = metrics_lib.next_status(metrics.status, non_finite, collided, jnp.all(arrived))
+    # without a stop at collision (the released code: judged afterwards) the run goes on and
+    # finalize() turns it into a collision
+    stopping = collided if config.stop_at_collision else jnp.asarray(False)
+    status = metrics_lib.next_status(metrics.status, non_finite, stopping, jnp.all(arrived))
+    collided_before = metrics.robot_collision | metrics.obstacle_collision
+    status_event = (status != metrics.status) & ~collided_before
     updated = updated._replace(
         status=status,
         robot_collision=metrics.robot_collision | (robot_collision & running),
         obstacle_collision=metrics.obstacle_collision | (obstacle_collision & running),
-        event_step=jnp.where((status != metrics.status), step_time_index, metrics.event_step),
+        event_step=jnp.where(status_event | first_collision, step_time_index, metrics.event_step),
         arrival_step=jnp.where(newly_arrived, step_time_index, metrics.arrival_step),
         arrival_clock=jnp.where(newly_arrived, arrival_clock, metrics.arrival_clock),
         clock=metrics.clock + params.control_dt * jnp.sum(moving),
@@ -300,14 +421,14 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
             metrics.min_obstacle_clearance, jnp.min(jnp.where(moving, diags.static_clearance, metrics_lib.NO_DISTANCE))
         ),
         h_negative_steps=metrics.h_negative_steps + jnp.any(moving & (diags.barrier_value < 0)).astype(jnp.int32),
-        liveness_activations=metrics.liveness_activations + flagged.astype(jnp.int32),
+        liveness_activations=metrics.liveness_activations + decision.flagged.astype(jnp.int32),
         qp_infeasible_steps=metrics.qp_infeasible_steps
         + jnp.any(moving & ~diags.constraint_feasible).astype(jnp.int32),
     )
-    new_carry = RolloutCarry(states, arrived, updated, carry.step + 1)
+    new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1)
     record = None
     if config.record:
-        record = StepRecord(states.position, states.velocity, diags.barrier_value, flagged, arrived, status)
+        record = StepRecord(states.position, states.velocity, diags.barrier_value, decision.flagged, arrived, status)
     return new_carry, record
 
 
@@ -316,6 +437,7 @@ def initial_carry(positions: Array, config: SimConfig) -> RolloutCarry:
     states = jax.vmap(rest_state)(positions)
     return RolloutCarry(
         states=states,
+        previous_positions=positions,
         arrived=jnp.zeros((config.num_robots,), bool),
         metrics=metrics_lib.initial_metrics(config.num_robots, positions.dtype),
         step=jnp.asarray(0, jnp.int32),

@@ -25,8 +25,10 @@ def test_single_robot_reaches_goal_with_h_nonnegative_at_every_substep():
     @jax.jit
     def step(states):
         present = jnp.ones((1,), bool)
-        thrust, moment, diag = robot_command(0, states, present, jnp.ones(1), scenario, params, sim)
         state = jax.tree.map(lambda x: x[0], states)
+        thrust, moment, diag = robot_command(
+            0, state, states.position, present, 1.0, 0.0, state.position, scenario, params, sim
+        )
         final, substeps = advance(state, thrust, moment, params.plant, sim.substeps, sim.planar, record_substeps=True)
         h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.delta))(substeps.position)
         return jax.tree.map(lambda x: x[None], final), h
