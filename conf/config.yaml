@@ -2,10 +2,10 @@
 # flags where the paper and its released code differ). Every key can be overridden and swept
 # from the command line: `python -m lpjax.sweep liveness.thresh=0.1,0.3,0.5`.
 defaults:
+  - _self_            # first, so that a preset's values (e.g. fidelity=reference's liveness.zeta) win
   - scenario: doorway
   - controller: livepoint
   - fidelity: paper
-  - _self_
 
 sim:
   steps: 400          # control steps per run
