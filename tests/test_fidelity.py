@@ -16,7 +16,7 @@ from lpjax.geometry import hat
 from lpjax.liveness import velocity_state_perturbation
 from lpjax.nominal import rebuilt_cosine_reference
 from lpjax.plant import QuadState, advance, make_plant_params, state_derivative
-from lpjax.rollout import RolloutCarry, initial_carry, liveness_decision, robot_command, rollout, view_positions
+from lpjax.rollout import initial_carry, liveness_decision, robot_command, rollout, view_positions
 from lpjax.scenario import make_scenario
 
 FIDELITY_DIR = __import__("pathlib").Path(__file__).resolve().parents[1] / "conf" / "fidelity"
