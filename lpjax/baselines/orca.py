@@ -38,6 +38,17 @@ Dtype: everything is computed in the dtype of ``positions`` (parameters are cast
 float32 inputs follow RVO2's float arithmetic; float64 inputs (with ``jax_enable_x64``) give
 the same algorithm in double precision, agreeing with RVO2 to float32 rounding (~1e-5 relative).
 
+In the simulator (:func:`orca_velocity_command`), the scenarios' static spheres enter as RVO2
+polygon obstacles: regular 16-gons circumscribing each disc (:func:`disc_polygons`). This is
+what an RVO2 user does (RVO2 has no disc obstacles), keeps RVO2's obstacle semantics --
+non-reciprocal lines with their own horizon, kept hard in linearProgram3, no agent-neighbour
+slot used up by a wall -- and lets the whole command be checked against RVO2 itself on the
+scenario geometry. Discs as static zero-velocity agents would need a line rule RVO2 does not
+have (full responsibility) and would be soft in linearProgram3. The polygons are conservative
+(each contains its disc) and, with edges centred on the axes, exact in the doorway gap and
+the corridor widths. The ORCA velocity is flown by the same force tracking as every method,
+through :func:`velocity_tracking_force`.
+
 Units: positions [m], velocities [m/s], times [s]; shapes are given per function.
 """
 
@@ -915,6 +926,13 @@ def orca_velocity_command(
     Each robot's velocity input is its measured planar velocity (what RVO2 calls the agent's
     current velocity); its preferred velocity is :func:`preferred_velocity` with
     ``params.time_step`` (the control period). Robots not present get a zero command.
+
+    ORCA assumes each new velocity is reached within the step; flown through
+    :func:`velocity_tracking_force` it is reached with the velocity loop's lag (m / Kd, 0.55 s
+    for the nominal gains), so robots that ORCA drives to exact contact overshoot into it. Once
+    a robot's centre is inside a convex polygon, RVO2 sees none of its edges (it only looks at
+    edges with the agent outside). Pick the ORCA radius (a margin over the body radius) with
+    that in mind, and score collisions with a stated tolerance.
     """
     dtype = jnp.asarray(positions).dtype
     xy = jnp.asarray(positions)[:, :2]
