@@ -382,8 +382,10 @@ def test_bit_exact_with_rvo2_without_fused_multiply_add():
 
 
 def _lines_of(result, b, i):
-    count = int(result.lines.count[b, i])
-    return np.concatenate([result.lines.direction[b, i, :count], result.lines.point[b, i, :count]], 1)
+    """Rows [dx, dy, px, py] of agent i's lines in scene b (b None: an unbatched result)."""
+    index = (i,) if b is None else (b, i)
+    count = int(result.lines.count[index])
+    return np.concatenate([result.lines.direction[index][:count], result.lines.point[index][:count]], 1)
 
 
 def test_velocity_properties_and_lp3_optimality():
@@ -469,16 +471,46 @@ def test_step_velocities_api_dtypes_jit_and_vmap():
         np.testing.assert_allclose(np.asarray(batch[row])[decided_by_lp2], expected[decided_by_lp2], atol=1e-5)
 
 
+single_step = jax.jit(lambda p, v, q, o, prm: orca.orca_step(p, v, q, o, prm, MAX_NEIGHBORS))
+
+
+def scene_arguments(scenes, b, dtype=np.float64, obstacles=None):
+    if obstacles is None:
+        obstacles = orca.process_obstacles(scenes["polygons"][b], capacity=OBSTACLE_CAPACITY, dtype=dtype)
+    params = orca.ORCAParams(*(jnp.asarray(scenes[k][b], dtype) for k in orca.ORCAParams._fields))
+    args = [jnp.asarray(scenes[k][b], dtype) for k in ("positions", "velocities", "prefs")]
+    return (*args, obstacles, params)
+
+
+def test_obstacle_ties_follow_rvo2s_tree_order():
+    """Edges at equal distance (meeting at the nearest vertex) are taken in RVO2's BSP-query
+    order; in these two scenes (found by search: about 1 agent in 7,000) index order would
+    give other lines than RVO2's."""
+    for seed, b, agent in ((44, 66, 4), (57, 49, 4)):
+        scenes = obstacle_scenes(seed, 100)
+        scenes["positions"] = np.asarray(
+            np.random.default_rng(seed).uniform(-3, 3, scenes["positions"].shape), np.float32
+        )
+        _, _, lines = pyrvo_step(scenes, b, MAX_NEIGHBORS)
+        obstacles = orca.process_obstacles(scenes["polygons"][b], capacity=OBSTACLE_CAPACITY, dtype=np.float64)
+        no_tree = jnp.zeros_like(obstacles.in_left)
+        index_order = obstacles._replace(
+            in_left=no_tree, in_right=no_tree, left_size=0 * obstacles.left_size, right_size=0 * obstacles.right_size
+        )
+        for obstacle_set, should_match in ((obstacles, True), (index_order, False)):
+            result = single_step(*scene_arguments(scenes, b, obstacles=obstacle_set))
+            mine = _lines_of(jax.device_get(result), None, agent)
+            matches = mine.shape == lines[agent].shape and np.allclose(mine, lines[agent], rtol=1e-5, atol=1e-5)
+            assert matches == should_match
+
+
 def test_orca_step_equal_under_jit_and_vmap():
     """orca_step on single scenes (jit) equals the batched jit(vmap) run of the oracle tests."""
     scenes, groups = combined_scenes(*SAMPLE)
     batched = sample(np.float64)["result"]
-    single = jax.jit(lambda p, v, q, o, prm: orca.orca_step(p, v, q, o, prm, MAX_NEIGHBORS))
+    single = single_step
     for b in (groups["obstacles"][0], groups["obstacles"][3], groups["obstacles"][7]):
-        obstacles = orca.process_obstacles(scenes["polygons"][b], capacity=OBSTACLE_CAPACITY, dtype=np.float64)
-        params = orca.ORCAParams(*(jnp.asarray(scenes[k][b], jnp.float64) for k in orca.ORCAParams._fields))
-        args = [jnp.asarray(scenes[k][b], jnp.float64) for k in ("positions", "velocities", "prefs")]
-        one = single(*args, obstacles, params)
+        one = single(*scene_arguments(scenes, b))
         other = jax.tree.map(lambda x: x[b], batched)
         np.testing.assert_array_equal(other.lines.count, one.lines.count)
         np.testing.assert_array_equal(other.lines.num_obstacle_lines, one.lines.num_obstacle_lines)
