@@ -518,6 +518,25 @@ def test_orca_step_equal_under_jit_and_vmap():
         np.testing.assert_allclose(other.lines.point, one.lines.point, atol=1e-12)
         np.testing.assert_allclose(other.lines.direction, one.lines.direction, atol=1e-12)
         np.testing.assert_allclose(other.velocity, one.velocity, atol=1e-9)
+    # the obstacle-aware velocity API is the same computation
+    b = groups["obstacles"][3]
+    p, v, q, obstacles, params = scene_arguments(scenes, b)
+    velocities = jax.jit(
+        lambda p, v, q, o, prm: orca.step_velocities_with_obstacles(
+            p,
+            v,
+            q,
+            o,
+            radius=prm.radius,
+            neighbor_dist=prm.neighbor_dist,
+            max_neighbors=MAX_NEIGHBORS,
+            time_horizon=prm.time_horizon,
+            time_horizon_obst=prm.time_horizon_obst,
+            max_speed=prm.max_speed,
+            time_step=prm.time_step,
+        )
+    )(p, v, q, obstacles, params)
+    np.testing.assert_allclose(velocities, batched.velocity[b], atol=1e-9)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -35,8 +35,13 @@ Shapes are fixed: agent lines occupy ``max_neighbors`` slots, obstacle lines one
 member costs, and linearProgram3 costs nothing unless some member needs it.
 
 Dtype: everything is computed in the dtype of ``positions`` (parameters are cast to it).
-float32 inputs follow RVO2's float arithmetic; float64 inputs (with ``jax_enable_x64``) give
-the same algorithm in double precision, agreeing with RVO2 to float32 rounding (~1e-5 relative).
+float32 inputs follow RVO2's float arithmetic operation for operation: bit for bit where XLA
+does not contract a*b + c into fused multiply-adds (``XLA_FLAGS=--xla_cpu_max_isa=AVX`` on
+x86); by default XLA's CPU backend does, so lines differ from RVO2's by float32 rounding
+(~1e-6), which linearProgram3 -- ill-conditioned in float32, in RVO2 too -- can amplify in the
+velocity (its objective stays as close as RVO2's own float32 error allows). float64 inputs
+(with ``jax_enable_x64``) run the same algorithm in double precision and agree with RVO2 to
+its float32 rounding (~1e-6 relative on lines and linearProgram2 velocities).
 
 In the simulator (:func:`orca_velocity_command`), the scenarios' static spheres enter as RVO2
 polygon obstacles: regular 16-gons circumscribing each disc (:func:`disc_polygons`). This is
