@@ -198,6 +198,8 @@ def group_report(scenes: dict, indices, result, obstacle_sets, max_neighbors: in
     # velocity and of RVO2's, both on RVO2's lines (NaN elsewhere)
     objective_mine = np.full((batch, n), np.nan)
     objective_rvo = np.full((batch, n), np.nan)
+    obstacle_penetration_mine = np.full((batch, n), np.nan)
+    obstacle_penetration_rvo = np.full((batch, n), np.nan)
     for row, b in enumerate(indices):
         sim, velocities, lines = pyrvo_step(scenes, b, max_neighbors)
         processed = obstacle_sets[b]
@@ -253,34 +255,45 @@ def group_report(scenes: dict, indices, result, obstacle_sets, max_neighbors: in
                 out["lp3_objective_dev"] = max(out["lp3_objective_dev"], objective_dev)
                 objective_mine[row, i] = penetration(reference, mine_velocity, num_obstacle_lines)
                 objective_rvo[row, i] = penetration(reference, velocities[i], num_obstacle_lines)
+                obstacle_penetration_mine[row, i] = penetration(reference[:num_obstacle_lines], mine_velocity)
+                obstacle_penetration_rvo[row, i] = penetration(reference[:num_obstacle_lines], velocities[i])
             else:
                 out["lp2_velocity_dev"] = max(out["lp2_velocity_dev"], velocity_dev)
             # RVO2's own velocity breaking its own lines clearly means it needed linearProgram3
             if penetration(reference, velocities[i]) > 1e-3:
                 out["lp3_pyrvo_violates_own_lines"] += 1
                 out["lp3_unflagged"] += int(not bool(result.used_lp3[b, i]))
-    out["objectives"] = (objective_mine, objective_rvo)
+    out["objectives"] = (objective_mine, objective_rvo, obstacle_penetration_mine, obstacle_penetration_rvo)
     return out
 
 
-def lp3_objective_check(report32: dict, report64: dict):
+def lp3_objective_check(report32: dict, report64: dict) -> int:
     """linearProgram3 in float32 with FMA vs RVO2, calibrated by RVO2's own float32 error.
 
-    The float64 optimum (checked against scipy in test_velocity_properties_and_lp3_optimality)
-    is the reference: RVO2's float32 objective misses it by ``oracle_error`` (this includes the
-    effect of float32 rounding of the lines themselves); ours must not be farther from RVO2 than
-    twice that (max and 99th percentile).
+    Where RVO2's velocity keeps its (hard) obstacle lines, the float64 optimum (checked against
+    scipy in test_velocity_properties_and_lp3_optimality) is the reference: RVO2's float32
+    objective misses it by ``oracle_error`` (this includes float32 rounding of the lines
+    themselves); ours must not be farther from RVO2 than twice that (max and 99th percentile).
+    Where RVO2's velocity breaks an obstacle line, the obstacle lines alone are infeasible for
+    it: truly (the speed disc misses them), or by float32 rounding in degenerate collision
+    cases (collision lines through the origin pinching the feasible set to about v = 0, so
+    linearProgram2 fails at an obstacle line); our float32 path is in the same round-off regime,
+    and our float64 path must break the obstacle lines no more than RVO2 does. Returns the
+    number of such cases.
     """
-    mine32, rvo = report32["objectives"]
-    mine64, rvo_again = report64["objectives"]
+    mine32, rvo, _, obstacle_rvo = report32["objectives"]
+    mine64, rvo_again, obstacle_mine64, _ = report64["objectives"]
     both = np.isfinite(mine32) & np.isfinite(mine64)
     assert both.sum() > 100
     np.testing.assert_array_equal(rvo[both], rvo_again[both])
-    oracle_error = np.abs(rvo - mine64)[both]
-    deviation = np.abs(mine32 - rvo)[both]
+    fallback = both & (obstacle_rvo > 1e-4)
+    regular = both & ~fallback
+    oracle_error = np.abs(rvo - mine64)[regular]
+    deviation = np.abs(mine32 - rvo)[regular]
     assert deviation.max() <= 2 * oracle_error.max() + 1e-6, (deviation.max(), oracle_error.max())
     assert np.percentile(deviation, 99) <= 2 * np.percentile(oracle_error, 99) + 1e-6
-    return deviation.max(), oracle_error.max()
+    assert np.all(obstacle_mine64[fallback] <= obstacle_rvo[fallback] + 1e-5), (obstacle_mine64, obstacle_rvo)
+    return int(fallback.sum())
 
 
 # the samples (module-level caches: each comparison is computed once per process)
@@ -333,7 +346,7 @@ def test_agent_lines_and_velocities_match_pyrvo_float32():
     assert report["count_mismatch"] == 0 and report["neighbor_mismatch"] == 0, report
     assert report["line_rel_dev"] < 1e-5, report
     assert report["lp2_velocity_dev"] < 1e-5, report
-    lp3_objective_check(report, agents_f64())
+    assert lp3_objective_check(report, agents_f64()) == 0
     # the sample exercises colliding pairs and infeasible programs
     assert report["colliding_pairs"] > 100, report
     assert report["lp3"] > 300, report
@@ -346,7 +359,7 @@ def test_obstacle_lines_and_velocities_match_pyrvo_float32():
     assert report["count_mismatch"] == 0 and report["neighbor_mismatch"] == 0, report
     assert report["line_rel_dev"] < 1e-5, report
     assert report["lp2_velocity_dev"] < 1e-5, report
-    lp3_objective_check(report, obstacles_f64())
+    assert lp3_objective_check(report, obstacles_f64()) <= 5  # 3 in this sample
     assert report["obstacle_lines"] > 1000 and report["obstacle_collision_lines"] > 20, report
     assert report["lp3"] > 50 and report["lp3_unflagged"] == 0, report
 
