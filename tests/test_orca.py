@@ -50,7 +50,7 @@ def agent_scenes(seed: int, batch: int, n: int = NUM_AGENTS) -> dict:
     prefs = rng.normal(0, 1.0, (batch, n, 2))
     radius = rng.uniform(0.15, 0.4, (batch, n))
     max_speed = np.where(regime[:, None] == 2, rng.uniform(0.05, 0.3, (batch, n)), rng.uniform(0.8, 2.0, (batch, n)))
-    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    f32 = lambda x: np.asarray(x, np.float32)
     return dict(
         positions=f32(positions),
         velocities=f32(velocities),
@@ -136,7 +136,6 @@ def pyrvo_step(scenes: dict, b: int, max_neighbors: int):
 
 def jax_step(scenes: dict, max_neighbors: int, dtype):
     """The batch through jit(vmap(orca_step)) in ``dtype``; returns (ORCAResult, Obstacles)."""
-    batch, n = scenes["positions"].shape[:2]
     capacity = OBSTACLE_CAPACITY if any(scenes["polygons"]) else 1
     obstacle_sets = [orca.process_obstacles(p, capacity=capacity, dtype=dtype) for p in scenes["polygons"]]
     obstacles = jax.tree.map(lambda *x: jnp.stack(x), *obstacle_sets)
@@ -150,7 +149,7 @@ def jax_step(scenes: dict, max_neighbors: int, dtype):
     )
     params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
     step = jax.jit(jax.vmap(lambda p, v, q, o, prm: orca.orca_step(p, v, q, o, prm, max_neighbors)))
-    cast = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    cast = lambda x: jnp.asarray(x, dtype)
     result = step(cast(scenes["positions"]), cast(scenes["velocities"]), cast(scenes["prefs"]), obstacles, params)
     return jax.device_get(result), obstacle_sets
 
@@ -379,7 +378,7 @@ def test_bit_exact_with_rvo2_without_fused_multiply_add():
     """Without FMA contraction the float32 path reproduces RVO2 exactly: lines and velocities."""
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + EXACT_FLAG).strip(), JAX_PLATFORMS="cpu")
     completed = subprocess.run(
-        [sys.executable, __file__, "--exact"], env=env, capture_output=True, text=True, timeout=600
+        [sys.executable, __file__, "--exact"], env=env, capture_output=True, text=True, timeout=600, check=False
     )
     assert completed.returncode == 0, completed.stderr[-3000:]
     reports = json.loads(completed.stdout.strip().splitlines()[-1])
@@ -428,7 +427,7 @@ def test_velocity_properties_and_lp3_optimality():
             # det(d, p - v) = d_y v_x - d_x v_y + offset <= t (agent lines), <= 0 (obstacle lines)
             rows = np.stack([d[:, 1], -d[:, 0], -(np.arange(len(d)) >= num_obstacle).astype(float)], axis=1)
 
-            def minimax(disc_radius):
+            def minimax(disc_radius, rows=rows, offset=offset):
                 a = np.concatenate([rows, normals])
                 ub = np.concatenate([-offset, np.full(sides, disc_radius)])
                 solution = linprog([0, 0, 1], A_ub=a, b_ub=ub, bounds=[(None, None)] * 3)
@@ -524,7 +523,7 @@ def test_orca_step_equal_under_jit_and_vmap():
     single = single_step
     for b in (groups["obstacles"][0], groups["obstacles"][3], groups["obstacles"][7]):
         one = single(*scene_arguments(scenes, b))
-        other = jax.tree.map(lambda x: x[b], batched)
+        other = jax.tree.map(lambda x, b=b: x[b], batched)
         np.testing.assert_array_equal(other.lines.count, one.lines.count)
         np.testing.assert_array_equal(other.lines.num_obstacle_lines, one.lines.num_obstacle_lines)
         np.testing.assert_array_equal(other.used_lp3, one.used_lp3)

@@ -59,13 +59,13 @@ Units: positions [m], velocities [m/s], times [s]; shapes are given per function
 
 from __future__ import annotations
 
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax import Array
-from jax import lax
+from jax import Array, lax
 
 from lpjax.nominal import NominalGains, nominal_force
 
@@ -174,7 +174,7 @@ def make_params(
 
 
 class _Vertex:
-    __slots__ = ("point", "direction", "next", "previous", "convex")
+    __slots__ = ("convex", "direction", "next", "point", "previous")
 
     def __init__(self, point, direction, convex):
         self.point = point
