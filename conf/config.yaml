@@ -1,7 +1,9 @@
 # lpjax main configuration. Groups: scenario, controller (method), fidelity (preset of the
 # flags where the paper and its released code differ). Every key can be overridden and swept
 # from the command line: `python -m lpjax.sweep liveness.thresh=0.1,0.3,0.5`.
+# Every key's type, range and default is in lpjax/schema.py (the first default below).
 defaults:
+  - lpjax_schema
   - scenario: doorway
   - controller: livepoint
   - fidelity: paper
@@ -53,5 +55,8 @@ mc:
   seed: 0
   init_noise: 0.02   # [m] std of the start-position jitter (x, y)
   chunk: 256         # runs per compiled batch
+  shard: null        # 'i/n': only the runs with index % n == i of every grid point (merge: python -m lpjax.merge)
+  devices: 0         # JAX devices a chunk is sharded over (0: all local devices)
+  compile_cache: ~/.cache/lpjax/jax-cache   # JAX persistent compilation cache (null: off)
 
 record: []           # run indices whose trajectories are kept and plotted

@@ -1,108 +1,37 @@
 """From a composed Hydra config to the simulator's pytrees: static vs dynamic, and validation.
 
-``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
+The keys, their types and ranges are :mod:`lpjax.schema`'s. ``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
 :class:`~lpjax.rollout.SimParams`): grid points that differ only in them share one compiled
 program. Every other key is static: each distinct combination is its own group, compiled once.
 """
 
 from __future__ import annotations
 
-import math
-from typing import Any
-
 import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from lpjax.liveness import threshold_from_zeta
+from lpjax import schema
 from lpjax.nominal import make_nominal_gains
 from lpjax.plant import make_plant_params
 from lpjax.rollout import SimConfig, SimParams
 from lpjax.scenario import Scenario, make_scenario
+from lpjax.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-exported)
 from lpjax.tracking import make_tracking_gains
-
-if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
-    OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
-
-DYNAMIC_KEYS = frozenset(
-    {
-        "plant.mass",
-        "plant.inertia",
-        "plant.gravity",
-        "nominal.preferred_speed",
-        "nominal.taper_distance",
-        "nominal.state_weight",
-        "nominal.input_weight",
-        "tracking.attitude_gain",
-        "tracking.rate_gain",
-        "cbf.delta",
-        "cbf.alpha0",
-        "cbf.alpha1",
-        "liveness.zeta",
-        "liveness.thresh",
-        "liveness.epsilon",
-        "liveness.speed_floor",
-        "metrics.arrival_radius",
-        "metrics.collision_distance",
-        "sensor.robot_radius",
-        "mc.seed",
-        "mc.init_noise",
-    }
-)
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
 
-class ConfigError(ValueError):
-    """A bad configuration value; its message is the one line shown to the user."""
-
-
-def _require(condition: bool, key: str, value: Any, allowed: str) -> None:
-    if not condition:
-        raise ConfigError(f"{key}={value!r}: must be {allowed}")
-
-
 def dtype_of(cfg: DictConfig):
     name = cfg.sim.dtype
-    _require(name in DTYPES, "sim.dtype", name, f"one of {sorted(DTYPES)}")
+    if name not in DTYPES:
+        raise ConfigError(f"sim.dtype={name!r}: must be one of [{', '.join(DTYPES)}]")
     return DTYPES[name]
 
 
 def validate(cfg: DictConfig) -> None:
-    """Check types and ranges of the keys the simulator reads; raises :class:`ConfigError`."""
-    def number(key):
-        value = OmegaConf.select(cfg, key)
-        _require(isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value),
-                 key, value, "a finite number")
-        return float(value)
-
-    def integer(key, low):
-        value = OmegaConf.select(cfg, key)
-        _require(isinstance(value, int) and not isinstance(value, bool) and value >= low, key, value,
-                 f"an integer >= {low}")
-
-    for key in ("sim.steps", "sim.substeps", "mc.runs", "mc.chunk", "sensor.point_budget"):
-        integer(key, 1)
-    integer("mc.seed", 0)
-    for key in ("sim.control_dt", "plant.mass", "plant.inertia", "cbf.delta", "nominal.taper_distance",
-                "nominal.state_weight", "nominal.input_weight", "metrics.arrival_radius",
-                "sensor.robot_radius", "liveness.epsilon"):
-        _require(number(key) > 0, key, OmegaConf.select(cfg, key), "> 0")
-    for key in ("plant.gravity", "nominal.preferred_speed", "tracking.attitude_gain", "tracking.rate_gain",
-                "cbf.alpha0", "cbf.alpha1", "metrics.collision_distance", "mc.init_noise", "liveness.speed_floor"):
-        _require(number(key) >= 0, key, OmegaConf.select(cfg, key), ">= 0")
-    _require(number("liveness.zeta") >= 1, "liveness.zeta", cfg.liveness.zeta, ">= 1")
-    _require(0 <= number("liveness.thresh") <= math.pi, "liveness.thresh", cfg.liveness.thresh, "in [0, pi]")
-    _require(cfg.sim.order in ("sequential", "simultaneous"), "sim.order", cfg.sim.order,
-             "one of ['sequential', 'simultaneous']")
-    _require(cfg.fidelity.derivatives in ("analytic", "quadratic_fit"), "fidelity.derivatives",
-             cfg.fidelity.derivatives, "one of ['analytic', 'quadratic_fit']")
-    _require(cfg.fidelity.hessian in ("point", "plane"), "fidelity.hessian", cfg.fidelity.hessian,
-             "one of ['point', 'plane']")
-    dtype_of(cfg)
-    record = OmegaConf.to_container(cfg.record) if OmegaConf.is_list(cfg.record) else cfg.record
-    _require(isinstance(record, list) and all(isinstance(r, int) and 0 <= r <= cfg.mc.runs for r in record),
-             "record", record, f"a list of run indices in [0, mc.runs={cfg.mc.runs}]")
+    """Check a composed config against :mod:`lpjax.schema`; raises :class:`ConfigError`."""
+    schema.validate(cfg)
 
 
 def scenario_from_config(cfg: DictConfig) -> Scenario:

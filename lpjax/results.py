@@ -1,7 +1,8 @@
 """Results: per-run rows (one per run) and per-grid-point summaries, as pandas tables.
 
 Per-run columns (stable names scripts may rely on): the swept keys under their dotted names,
-``run`` (index within its grid point; 0 is the nominal run), ``seed`` (the run's own seed),
+``point`` (index of the grid point, as in config.yaml), ``run`` (index within its grid point; 0 is the
+nominal run), ``seed`` (the run's own seed),
 ``nominal``, ``status``, ``event_step``, ``robot_collision``, ``obstacle_collision``, for each robot i (scenario order) ``arrival_time_<i>``
 [s, physical], ``arrival_clock_<i>`` [s, the paper's shared clock], ``region_speed_<i>``,
 ``region_dspeed_<i>`` [m/s] (empty when never measured), then ``min_robot_distance``,
@@ -12,13 +13,12 @@ Per-run columns (stable names scripts may rely on): the swept keys under their d
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 
 import numpy as np
 import pandas as pd
 
 from lpjax.metrics import NO_DISTANCE, STATUS_NAMES, RunMetrics
+from lpjax.store import atomic_write  # noqa: F401 (re-exported)
 
 #: z for a two-sided 95% interval.
 Z95 = 1.959963984540054
@@ -101,17 +101,3 @@ def summarize(runs: pd.DataFrame, grid_keys: list[str], num_robots: int, paper_l
         row["mean_liveness_activations"] = frame.liveness_activations.mean()
         out.append(row)
     return pd.DataFrame(out)
-
-
-def atomic_write(path: str, write) -> None:
-    """Write via ``write(temporary_path)`` then rename into place (never a half-written file)."""
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, prefix=".tmp-", suffix=os.path.basename(path))
-    os.close(fd)
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)

@@ -55,8 +55,30 @@ def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
     return fixed, points
 
 
+def check_overrides(points: list[GridPoint], group_options: dict[str, list[str]]) -> None:
+    """Check every override of every grid point against the schema (types, ranges, unknown keys)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from lpjax.schema import check_override
+
+    parser = OverridesParser.create()
+    seen = set()
+    for point in points:
+        for override in parser.parse_overrides(point.overrides):
+            if override.input_line in seen or override.is_delete():
+                continue
+            seen.add(override.input_line)
+            key = override.key_or_group
+            if override.package:  # group@package=option
+                continue
+            check_override(key, [override.value()], group_options)
+
+
 def compose_points(points: list[GridPoint]):
-    """Compose and validate every grid point's config before anything compiles."""
+    """Compose and validate every grid point's config before anything compiles (no JAX backend).
+
+    Returns [(cfg, hydra_cfg)]; raises :class:`~lpjax.schema.ConfigError` with one line.
+    """
     from contextlib import nullcontext
 
     from hydra import compose, initialize_config_module
@@ -65,13 +87,15 @@ def compose_points(points: list[GridPoint]):
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    from lpjax.config import ConfigError, validate
+    from lpjax.schema import GROUPS, ConfigError, validate
 
     configs = []
     # inside a Hydra app (``-m`` jobs) the config search path is already set up
     context = nullcontext() if GlobalHydra.instance().is_initialized() else initialize_config_module(
         "lpjax.conf", version_base=None)
     with context:
+        loader = GlobalHydra.instance().config_loader()
+        check_overrides(points, {group: loader.get_group_options(group) for group in GROUPS})
         for point in points:
             try:
                 composed = compose("config", overrides=point.overrides, return_hydra_config=True)
@@ -82,6 +106,10 @@ def compose_points(points: list[GridPoint]):
                 raise ConfigError(str(error).strip().splitlines()[0]) from None
             validate(cfg)
             configs.append((cfg, hydra_cfg))
+    shards = {cfg.mc.shard for cfg, _ in configs}
+    if len(shards) > 1:
+        raise ConfigError(f"mc.shard={','.join(sorted(map(str, shards)))}: must be one value per process; "
+                          "run the shards as jobs with -m (hydra/launcher=joblib or submitit_slurm)")
     return configs
 
 
@@ -102,147 +130,259 @@ def grid_value(cfg, key: str) -> Any:
     return value
 
 
-def run_group(configs, grid_keys, progress, record_dir=None):
-    """Run all grid points of one static group through one compiled program.
+@dataclasses.dataclass
+class GroupPlan:
+    """The runs of one static group, flattened: point-major, run index ascending within a point.
 
-    ``configs``: list of (cfg, swept values). Returns (runs DataFrame, timing dict, records).
+    ``members``: [(point index, cfg)]; ``point``, ``run``, ``seed`` (uint32), ``noise``,
+    ``nominal``: one entry per run; ``chunk``: runs per compiled chunk; ``blocks``: the
+    (start, stop) of each chunk file over the flattened runs.
+    """
+
+    index: int
+    members: list
+    point: np.ndarray
+    run: np.ndarray
+    seed: np.ndarray
+    noise: np.ndarray
+    nominal: np.ndarray
+    chunk: int
+    blocks: list
+
+    def block_name(self, start: int) -> str:
+        return f"g{self.index:03d}-{start:08d}"
+
+
+def plan_groups(points: list[GridPoint], configs) -> list[GroupPlan]:
+    """Group grid points by static signature; a shard ``i/n`` keeps the runs with index % n == i."""
+    from lpjax.scenario import run_seed
+    from lpjax.schema import parse_shard
+
+    by_signature: dict[tuple, list] = {}
+    for index, (point, (cfg, _)) in enumerate(zip(points, configs)):
+        by_signature.setdefault(static_signature(point), []).append((index, cfg))
+    plans = []
+    for g, members in enumerate(by_signature.values()):
+        point_ids, runs, seeds, noises = [], [], [], []
+        for index, cfg in members:
+            shard, shards = parse_shard(cfg.mc.shard)
+            mine = np.arange(int(cfg.mc.runs) + 1)
+            mine = mine[mine % shards == shard]
+            point_ids.append(np.full(len(mine), index))
+            runs.append(mine)
+            seeds.append([run_seed(cfg.mc.seed, int(r)) for r in mine])
+            noises.append(np.full(len(mine), float(cfg.mc.init_noise)))
+        run = np.concatenate(runs)
+        total = len(run)
+        chunk = max(1, min(int(members[0][1].mc.chunk), total))
+        blocks = [(start, min(start + chunk, total)) for start in range(0, total, chunk)]
+        plans.append(GroupPlan(g, members, np.concatenate(point_ids), run, np.asarray(np.concatenate(seeds), np.uint32),
+                               np.concatenate(noises), run == 0, chunk, blocks))
+    return plans
+
+
+def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs) -> "pd.DataFrame":
+    """The per-run rows of runs [start, stop) of a group."""
+    import pandas as pd
+
+    from lpjax.results import run_rows
+
+    point = plan.point[start:stop]
+    rows = run_rows(metrics, control_dt)
+    grid = pd.DataFrame({key: [grid_value(configs[p][0], key) for p in point] for key in grid_keys})
+    meta = pd.DataFrame({"point": point.astype(np.int64), "run": plan.run[start:stop].astype(np.int64),
+                         "seed": plan.seed[start:stop].astype(np.int64), "nominal": plan.nominal[start:stop]})
+    return pd.concat([grid, meta, rows], axis=1)
+
+
+def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
+    """Load the finished chunks of one group and compute the others through one compiled program.
+
+    Returns (list of chunk frames in order, timing dict).
     """
     import jax
-    import pandas as pd
 
     from lpjax import batching
     from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
-    from lpjax.results import run_rows
-    from lpjax.scenario import run_seed
 
-    first = configs[0][0]
-    scenario = scenario_from_config(first)
-    config = sim_config_from_config(first)
-    runs_per_point = int(first.mc.runs) + 1
-    params, seeds, noises, nominal = [], [], [], []
-    for cfg, _ in configs:
-        params.append(sim_params_from_config(cfg))
-        seeds.append([run_seed(cfg.mc.seed, i) for i in range(runs_per_point)])
-        noises.append(np.full(runs_per_point, float(cfg.mc.init_noise)))
-        nominal.append(np.arange(runs_per_point) == 0)
-    stacked = batching.stack_params(params, [runs_per_point] * len(configs))
-    seeds = np.concatenate(seeds).astype(np.uint32)
-    noises = np.concatenate(noises)
-    nominal = np.concatenate(nominal)
-    outputs, chunk_s = [], []
-    started = last = time.perf_counter()
-    for _, _, (metrics, _) in batching.iterate_chunks(
-        seeds, noises, nominal, stacked, scenario, config, int(first.mc.chunk), progress
-    ):
-        outputs.append(metrics)
-        now = time.perf_counter()
-        chunk_s.append(now - last)
-        last = now
-    metrics = jax.tree.map(lambda *x: np.concatenate(x), *outputs)
-    control_dt = np.asarray(stacked.control_dt)
-    rows = run_rows(metrics, control_dt)
-    meta = pd.DataFrame(
-        {
-            "run": np.tile(np.arange(runs_per_point), len(configs)),
-            "seed": seeds.astype(np.int64),
-            "nominal": nominal,
-        }
-    )
-    grid = pd.DataFrame(
-        {key: np.repeat([grid_value(cfg, key) for cfg, _ in configs], runs_per_point) for key in grid_keys}
-    )
-    frame = pd.concat([grid, meta, rows], axis=1)
+    frames = {}
+    for start, stop in plan.blocks:
+        frame = store.load(plan.block_name(start), stop - start)
+        if frame is not None:
+            frames[start] = frame
+            progress(stop - start)
+    missing = [(start, stop) for start, stop in plan.blocks if start not in frames]
+    chunk_s = []
+    started = time.perf_counter()
+    first = plan.members[0][1]
+    if missing:
+        scenario = scenario_from_config(first)
+        config = sim_config_from_config(first)
+        counts = [int((plan.point == index).sum()) for index, _ in plan.members]
+        stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
+        # every missing block padded to a full chunk (repeating its last run): one compiled shape
+        index = np.concatenate([np.minimum(np.arange(start, start + plan.chunk), stop - 1) for start, stop in missing])
+        params = jax.tree.map(lambda x: x[index], stacked)
+        control_dt = np.asarray(stacked.control_dt)
+        last = time.perf_counter()
+        chunks = batching.iterate_chunks(plan.seed[index], plan.noise[index], plan.nominal[index], params, scenario,
+                                         config, plan.chunk)
+        for (start, stop), (_, _, (metrics, _)) in zip(missing, chunks):
+            n = stop - start
+            metrics = jax.tree.map(lambda x: x[:n], metrics)
+            frame = chunk_frame(plan, start, stop, metrics, control_dt[start:stop], grid_keys, configs)
+            frames[start] = store.save(plan.block_name(start), frame)
+            progress(n)
+            now = time.perf_counter()
+            chunk_s.append(now - last)
+            last = now
     # the first chunk pays the compile: estimate it as the first chunk's excess over the others
     compile_s = chunk_s[0] - float(np.mean(chunk_s[1:])) if len(chunk_s) > 1 else None
     timing = {"wall_s": time.perf_counter() - started, "chunk_s": chunk_s, "compile_s_estimate": compile_s,
-              "runs": len(seeds), "steps": int(first.sim.steps), "robots": config.num_robots}
-    records = None
-    if record_dir is not None and len(first.record):
-        records = record_runs(configs, scenario, config, stacked, seeds, noises, nominal, runs_per_point)
-    return frame, timing, records
+              "runs": len(plan.run), "steps": int(first.sim.steps), "robots": len(first.scenario.starts),
+              "chunks_computed": len(missing), "chunks_reused": len(plan.blocks) - len(missing)}
+    return [frames[start] for start, _ in plan.blocks], timing
 
 
-def record_runs(configs, scenario, config, stacked, seeds, noises, nominal, runs_per_point):
-    """Re-run the runs listed in ``record`` with trajectories kept (same inputs, same results)."""
+def record_runs(plan: GroupPlan, configs):
+    """Re-run the runs listed in ``record`` (those of this shard) with trajectories kept (same inputs,
+    same results)."""
     import jax
 
     from lpjax import batching
+    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
 
-    wanted = [int(r) for r in configs[0][0].record]
-    index = np.array([g * runs_per_point + r for g in range(len(configs)) for r in wanted])
-    recorded_config = dataclasses.replace(config, record=True)
+    first = plan.members[0][1]
+    wanted = {int(r) for r in first.record}
+    index = np.array([i for i in range(len(plan.run)) if int(plan.run[i]) in wanted], dtype=np.int64)
+    if not len(index):
+        return None
+    scenario = scenario_from_config(first)
+    config = dataclasses.replace(sim_config_from_config(first), record=True)
+    counts = [int((plan.point == p).sum()) for p, _ in plan.members]
+    stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
     params = jax.tree.map(lambda x: x[index], stacked)
-    _, records = batching.simulate_chunk(seeds[index], noises[index], nominal[index], scenario, params,
-                                         recorded_config)
-    return {"index": index, "run": np.tile(wanted, len(configs)), "scenario": scenario,
-            "records": jax.tree.map(np.asarray, records)}
+    _, records = batching.simulate_chunk(plan.seed[index], plan.noise[index], plan.nominal[index], scenario, params,
+                                         config)
+    return {"index": index, "run": plan.run[index], "scenario": scenario, "records": jax.tree.map(np.asarray, records)}
+
+
+def sweep_manifest(points: list[GridPoint], configs, grid_keys: list[str], plans: list[GroupPlan]) -> dict:
+    """What identifies this sweep's results: resolved configs, grid, fingerprints, chunk plan."""
+    from omegaconf import OmegaConf
+
+    from lpjax.store import FORMAT, fingerprints
+
+    resolved = [{"values": p.values, "config": OmegaConf.to_container(c)} for p, (c, _) in zip(points, configs)]
+    first = configs[0][0]
+    labels = list(first.scenario.get("paper_labels") or []) or None
+    num_robots = len(first.scenario.starts)
+    return {
+        "format": FORMAT,
+        "fingerprint": fingerprints(resolved, grid_keys),
+        "grid_keys": grid_keys,
+        "shard": first.mc.shard,
+        "num_robots": num_robots,
+        "paper_labels": labels if labels and len(labels) == num_robots else None,
+        # the unsharded row order: grid points in group order (lpjax.merge sorts by it, then run)
+        "point_order": [int(index) for plan in plans for index, _ in plan.members],
+        "chunks": [plan.block_name(start) for plan in plans for start, _ in plan.blocks],
+        "points": resolved,
+    }
 
 
 def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool = False) -> dict:
-    """Run a whole sweep; returns paths and tables. Raises ConfigError before any compile."""
+    """Run a whole sweep, resuming from the finished chunks in ``output_dir``; returns paths and
+    tables. Raises ConfigError / StoreError before any compile."""
     import jax
     import pandas as pd
-    from omegaconf import OmegaConf
     from tqdm.auto import tqdm
 
-    from lpjax.config import scenario_from_config
-    from lpjax.results import atomic_write, summarize
+    from lpjax.results import summarize
+    from lpjax.store import ChunkStore, file_sha256, write_json
 
     configs = compose_points(points)
     grid_keys = list(points[0].values) if points else []
     if output_dir is None:
         output_dir = str(configs[0][1].run.dir)
-    for cfg, _ in configs:  # scenarios are checked before compiling too
-        scenario_from_config(cfg)
-    groups: dict[tuple, list] = {}
-    for point, (cfg, _) in zip(points, configs):
-        groups.setdefault(static_signature(point), []).append((cfg, point.values))
-    total_runs = sum(int(cfg.mc.runs) + 1 for cfg, _ in configs)
-    frames, timings, records = [], [], []
-    started = time.perf_counter()
-    with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
-        for signature, members in groups.items():
-            frame, timing, record = run_group(members, grid_keys, bar.update, record_dir=output_dir)
-            timing["group"] = dict(signature)
-            frames.append(frame)
-            timings.append(timing)
-            if record is not None:
-                records.append(record)
-    wall_s = time.perf_counter() - started
-    runs = pd.concat(frames, ignore_index=True)
-    first = configs[0][0]
-    labels = list(first.scenario.get("paper_labels", [])) or None
-    num_robots = len(first.scenario.starts)
-    summary = summarize(runs, grid_keys, num_robots, labels if labels and len(labels) == num_robots else None)
+    plans = plan_groups(points, configs)
+    manifest = sweep_manifest(points, configs, grid_keys, plans)
+    store = ChunkStore(output_dir, manifest)
+    store.open()
+    try:
+        total_runs = sum(len(plan.run) for plan in plans)
+        frames, timings, records = [], [], []
+        started = time.perf_counter()
+        with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
+            for plan in plans:
+                group_frames, timing = run_group(plan, configs, grid_keys, store, bar.update)
+                timing["group"] = dict(static_signature(points[plan.members[0][0]]))
+                frames.extend(group_frames)
+                timings.append(timing)
+                if len(plan.members[0][1].record):
+                    record = record_runs(plan, configs)
+                    if record is not None:
+                        records.append(record)
+        wall_s = time.perf_counter() - started
+        runs = pd.concat(frames, ignore_index=True)
+        summary = summarize(runs, grid_keys, manifest["num_robots"], manifest["paper_labels"])
+        first = configs[0][0]
+        outputs = write_tables(output_dir, runs, summary, {"grid_keys": grid_keys, "points": manifest["points"]})
+        import jaxlib
 
-    os.makedirs(output_dir, exist_ok=True)
-    runs_path = os.path.join(output_dir, "runs.parquet")
-    summary_path = os.path.join(output_dir, "summary.csv")
-    atomic_write(runs_path, lambda p: runs.to_parquet(p, index=False))
-    atomic_write(summary_path, lambda p: summary.to_csv(p, index=False))
-    resolved = {"grid_keys": grid_keys,
-                "points": [{"values": p.values, "config": OmegaConf.to_container(c)} for p, (c, _) in zip(points, configs)]}
-    atomic_write(os.path.join(output_dir, "config.yaml"), lambda p: OmegaConf.save(OmegaConf.create(resolved), p))
-    import jaxlib
+        meta = {
+            "jax_version": jax.__version__,
+            "jaxlib_version": jaxlib.__version__,
+            "device": str(jax.devices()[0]),
+            "device_kind": jax.devices()[0].device_kind,
+            "num_devices": jax.device_count(),
+            "argv": sys.argv,
+            "wall_s": wall_s,
+            "groups": timings,
+            "total_runs": int(len(runs)),
+            "shard": first.mc.shard,
+            "chunks_computed": sum(t["chunks_computed"] for t in timings),
+            "chunks_reused": sum(t["chunks_reused"] for t in timings),
+        }
+        write_json(os.path.join(output_dir, "meta.json"), meta)
+        if records:
+            from lpjax.plots import plot_trajectories, save_records
 
-    meta = {
-        "jax_version": jax.__version__,
-        "jaxlib_version": jaxlib.__version__,
-        "device": str(jax.devices()[0]),
-        "device_kind": jax.devices()[0].device_kind,
-        "num_devices": jax.device_count(),
-        "argv": sys.argv,
-        "wall_s": wall_s,
-        "groups": timings,
-        "total_runs": int(len(runs)),
-    }
-    atomic_write(os.path.join(output_dir, "meta.json"), lambda p: open(p, "w").write(json.dumps(meta, indent=2, default=str)))
-    if records:
-        from lpjax.plots import plot_trajectories, save_records
-
-        save_records(os.path.join(output_dir, "trajectories.npz"), records)
-        plot_trajectories(os.path.join(output_dir, "trajectories.png"), records, first)
+            save_records(os.path.join(output_dir, "trajectories.npz"), records)
+            plot_trajectories(os.path.join(output_dir, "trajectories.png"), records, first)
+        # the shard's finished tables, for lpjax.merge
+        write_json(os.path.join(output_dir, "complete.json"),
+                   {"fingerprint": manifest["fingerprint"], "outputs": {name: file_sha256(path)
+                                                                        for name, path in outputs.items()}})
+    finally:
+        store.close()
     return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta}
+
+
+def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:
+    """runs.parquet, summary.csv and config.yaml, each atomically; returns name -> path."""
+    from omegaconf import OmegaConf
+
+    from lpjax.store import atomic_write
+
+    paths = {name: os.path.join(output_dir, name) for name in ("runs.parquet", "summary.csv", "config.yaml")}
+    atomic_write(paths["runs.parquet"], lambda p: runs.to_parquet(p, index=False))
+    atomic_write(paths["summary.csv"], lambda p: summary.to_csv(p, index=False))
+    atomic_write(paths["config.yaml"], lambda p: OmegaConf.save(OmegaConf.create(resolved), p))
+    return paths
+
+
+def report(result) -> str:
+    """The summary table and the closing lines printed after a sweep."""
+    summary, meta = result["summary"], result["meta"]
+    lines = [format_summary(summary), "",
+             f"{len(result['runs'])} runs in {meta['wall_s']:.1f} s; results in {result['output_dir']}"]
+    if meta["chunks_reused"]:
+        lines.append(f"resumed: {meta['chunks_reused']} finished chunk(s) reused, {meta['chunks_computed']} computed")
+    failures = int(summary.numerical_failure.sum())
+    if failures:
+        lines.append(f"{failures} run(s) ended in numerical failure (status numerical_failure)")
+    return "\n".join(lines)
 
 
 def format_summary(summary) -> str:
@@ -257,49 +397,61 @@ def format_summary(summary) -> str:
 
 
 def _multirun(argv: list[str]) -> None:
-    """``-m``: Hydra's own multirun; each job runs its (single) grid point as one batch."""
+    """``-m``: Hydra's own multirun; each job runs its (single) grid point as one batch.
+
+    Every job's config is validated here first, so a bad value stops the command before Hydra
+    creates a sweep directory or a launcher starts a job. Nothing here starts JAX's backend:
+    launchers must start fresh processes (joblib's loky backend, Slurm jobs), never fork one
+    that runs JAX.
+    """
     import hydra
     from hydra.core.hydra_config import HydraConfig
+
+    _, jobs = expand_overrides([a for a in argv if a not in ("-m", "--multirun")])
+    compose_points(jobs)
 
     @hydra.main(config_path="pkg://lpjax.conf", config_name="config", version_base=None)
     def job(cfg) -> None:
         task = list(HydraConfig.get().overrides.task)
         result = execute([GridPoint(task, {})], output_dir=HydraConfig.get().runtime.output_dir, quiet=True)
-        print(format_summary(result["summary"]))
+        print(report(result))
 
     sys.argv = [sys.argv[0]] + argv
     job()
 
 
+def _error_line(error: Exception) -> str | None:
+    """The one-line message of a user error (config, store, Hydra grammar), else None."""
+    from hydra.errors import HydraException
+
+    from lpjax.schema import ConfigError
+    from lpjax.store import StoreError
+
+    if isinstance(error, (ConfigError, StoreError)):
+        return str(error)
+    if isinstance(error, HydraException):
+        return str(error).strip().splitlines()[0]
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if any(a in ("-m", "--multirun") for a in argv):
-        _multirun(argv)
-        return 0
     if any(a in ("-h", "--help") for a in argv):
         print(__doc__)
         return 0
-    from lpjax.config import ConfigError
-
     try:
+        if any(a in ("-m", "--multirun") for a in argv):
+            _multirun(argv)
+            return 0
         _, points = expand_overrides(argv)
         result = execute(points)
-    except ConfigError as error:
-        print(f"lpjax.sweep: error: {error}", file=sys.stderr)
+    except Exception as error:
+        line = _error_line(error)
+        if line is None:
+            raise
+        print(f"lpjax.sweep: error: {line}", file=sys.stderr)
         return 2
-    except Exception as error:  # override grammar errors
-        from hydra.errors import HydraException
-
-        if isinstance(error, HydraException):
-            print(f"lpjax.sweep: error: {str(error).strip().splitlines()[0]}", file=sys.stderr)
-            return 2
-        raise
-    summary = result["summary"]
-    failures = int(summary.numerical_failure.sum())
-    print(format_summary(summary))
-    print(f"\n{len(result['runs'])} runs in {result['meta']['wall_s']:.1f} s; results in {result['output_dir']}")
-    if failures:
-        print(f"{failures} run(s) ended in numerical failure (status numerical_failure)")
+    print(report(result))
     return 0
 
 

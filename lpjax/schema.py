@@ -1,0 +1,493 @@
+"""The configuration schema: every key, its type, default, range or choices, in one table.
+
+The dataclasses below are the single source of truth for the config tree. They are registered
+in Hydra's ConfigStore as ``lpjax_schema`` and are the first entry of ``conf/config.yaml``'s
+defaults, so composition is type-checked by OmegaConf and a key that is not here cannot be set
+without ``+`` (and is then rejected by :func:`validate`). Ranges and choices live in each field's
+metadata (:func:`key`); :func:`validate` checks a composed config against them and
+:func:`check_override` checks a command-line value (each element of a sweep list on its own)
+before anything is composed, so a bad value never reaches a compile.
+
+Nothing here imports JAX's numerics or starts a backend: the ``-m`` parent process validates
+with it before Hydra launchers fork or spawn their jobs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, List, Optional
+
+from hydra.core.config_store import ConfigStore
+from omegaconf import MISSING, OmegaConf
+
+from lpjax.liveness import threshold_from_zeta
+
+if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
+    OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
+
+#: Config groups (choices are the yaml files of ``conf/<group>/``).
+GROUPS = ("scenario", "controller", "fidelity")
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; its message is the one line shown to the user."""
+
+
+def key(default: Any = MISSING, *, ge=None, gt=None, le=None, lt=None, choices=None, dynamic: bool = False,
+        infinite: bool = False, check: Callable[[Any], str | None] | None = None, allowed: str | None = None,
+        doc: str = "") -> Any:
+    """A schema field: ``default`` (a list default becomes a factory), bounds ``ge/gt/le/lt`` on
+    numbers (a bound given as ``math.pi`` is printed as ``pi``), ``choices`` for strings,
+    ``dynamic`` (only traced arrays change: grid points differing in it share one compile),
+    ``infinite`` (numbers may be +-inf), ``check(value) -> error text or None`` for structure,
+    ``allowed`` (the description printed instead of the generated one)."""
+    metadata = dict(ge=ge, gt=gt, le=le, lt=lt, choices=choices, dynamic=dynamic, infinite=infinite, check=check,
+                    allowed=allowed, doc=doc)
+    if isinstance(default, (list, dict)):
+        return field(default_factory=lambda: type(default)(default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+def _points(value, name="points") -> str | None:
+    """A list of 2-D or 3-D points ([x, y] or [x, y, z]), all of one length, finite."""
+    if not isinstance(value, list) or not value:
+        return f"a non-empty list of [x, y] or [x, y, z] {name}"
+    widths = set()
+    for point in value:
+        if not (isinstance(point, list) and len(point) in (2, 3) and all(_is_finite_number(c) for c in point)):
+            return f"a non-empty list of [x, y] or [x, y, z] {name} (finite numbers)"
+        widths.add(len(point))
+    return None if len(widths) == 1 else f"a list of {name} all of the same length"
+
+
+def _maybe_empty_points(value) -> str | None:
+    return None if value == [] else _points(value, "centres")
+
+
+def _box_corner(value) -> str | None:
+    if isinstance(value, list) and len(value) == 3 and all(_is_number(c) and not math.isnan(c) for c in value):
+        return None
+    return "a list of 3 numbers (+-.inf for an unbounded axis)"
+
+
+def _radii(value) -> str | None:
+    if _is_finite_number(value) and value > 0:
+        return None
+    if isinstance(value, list) and all(_is_finite_number(r) and r > 0 for r in value):
+        return None
+    return "a finite number > 0 or a list of them (one per centre)"
+
+
+def _inertia(value) -> str | None:
+    if _is_finite_number(value) and value > 0:
+        return None
+    if (isinstance(value, list) and len(value) == 3 and all(isinstance(r, list) and len(r) == 3 for r in value)
+            and all(_is_finite_number(c) for r in value for c in r)):
+        import numpy as np
+
+        matrix = np.asarray(value, float)
+        if np.allclose(matrix, matrix.T) and np.all(np.linalg.eigvalsh(matrix) > 0):
+            return None
+    return "a finite number > 0 (times I3) or a symmetric positive definite 3x3 matrix"
+
+
+def _shard(value) -> str | None:
+    allowed = "null or 'i/n' with integers 0 <= i < n"
+    if value is None:
+        return None
+    if not isinstance(value, str) or value.count("/") != 1:
+        return allowed
+    i, n = value.split("/")
+    if not (i.isdigit() and n.isdigit() and 0 <= int(i) < int(n)):
+        return allowed
+    return None
+
+
+def parse_shard(value: str | None) -> tuple[int, int]:
+    """``'i/n'`` -> (i, n); null -> (0, 1), the whole sweep."""
+    if value is None:
+        return 0, 1
+    i, n = value.split("/")
+    return int(i), int(n)
+
+
+def _labels(value) -> str | None:
+    if value is None or (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+        return None
+    return "null or a list of strings (one per robot)"
+
+
+def _run_indices(value) -> str | None:
+    if isinstance(value, list) and all(_is_int(r) and r >= 0 for r in value):
+        return None
+    return "a list of run indices (integers >= 0)"
+
+
+@dataclass
+class Region:
+    lower: List[Any] = key([-math.inf] * 3, check=_box_corner, doc="[m] lower corner of the constrained region")
+    upper: List[Any] = key([math.inf] * 3, check=_box_corner, doc="[m] upper corner")
+
+
+@dataclass
+class Obstacles:
+    centers: List[Any] = key([], check=_maybe_empty_points, allowed="a list of [x, y] or [x, y, z] centres (finite numbers)",
+                             doc="[m] sphere centres")
+    radii: Any = key(0.25, check=_radii, doc="[m] sphere radius, or one per centre")
+
+
+@dataclass
+class ScenarioSchema:
+    name: str = key(MISSING)
+    paper_labels: Optional[List[str]] = key(None, check=_labels)
+    starts: List[Any] = key(MISSING, check=_points)
+    goals: List[Any] = key(MISSING, check=_points)
+    obstacles: Obstacles = field(default_factory=Obstacles)
+    region: Region = field(default_factory=Region)
+
+
+@dataclass
+class ControllerSchema:
+    name: str = key(MISSING)
+    liveness: bool = key(True, doc="apply the liveness step")
+
+
+@dataclass
+class FidelitySchema:
+    """Flags where the paper and its released code differ (``conf/fidelity/``)."""
+
+    name: str = key("paper", doc="paper | reference | any name of a custom preset")
+    derivatives: str = key("analytic", choices=("analytic", "quadratic_fit"))
+    hessian: str = key("plane", choices=("plane", "point"))
+    normalize_desired_y: bool = key(True)
+    planar_clamp: bool = key(True)
+    liveness_fold: bool = key(True)
+    liveness_approaching_only: bool = key(True)
+    divide_by_mass: bool = key(True, doc="the plant's 1/m (released code: false)")
+    reference_trajectory: str = key("goal_velocity", choices=("goal_velocity", "rebuilt_cosine"))
+    stale_neighbors: bool = key(False)
+    perturbation: str = key("speed_reference", choices=("speed_reference", "velocity_state"))
+
+
+@dataclass
+class Sim:
+    steps: int = key(400, ge=1, doc="control steps per run")
+    substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step")
+    control_dt: float = key(0.02, gt=0, doc="[s] control period")
+    order: str = key("sequential", choices=("sequential", "simultaneous"))
+    dtype: str = key("float32", choices=("float32", "float64"))
+    nearest: str = key("matmul", choices=("direct", "matmul"), doc="nearest-point computation")
+
+
+@dataclass
+class Plant:
+    mass: float = key(0.92, gt=0, dynamic=True, doc="[kg]")
+    inertia: Any = key(0.0023, check=_inertia, dynamic=True, doc="[kg m^2]")
+    gravity: float = key(9.81, ge=0, dynamic=True, doc="[m/s^2]")
+
+
+@dataclass
+class Nominal:
+    preferred_speed: float = key(1.0, ge=0, dynamic=True, doc="[m/s]")
+    taper_distance: float = key(0.5, gt=0, dynamic=True, doc="[m]")
+    state_weight: float = key(1.0, gt=0, dynamic=True)
+    input_weight: float = key(1.0, gt=0, dynamic=True)
+
+
+@dataclass
+class Tracking:
+    attitude_gain: float = key(0.08, ge=0, dynamic=True)
+    rate_gain: float = key(0.02, ge=0, dynamic=True)
+
+
+@dataclass
+class Cbf:
+    delta: float = key(0.1, gt=0, dynamic=True, doc="[m] safety distance")
+    alpha0: float = key(4.0, ge=0, dynamic=True, doc="[1/s^2]")
+    alpha1: float = key(4.0, ge=0, dynamic=True, doc="[1/s]")
+
+
+@dataclass
+class Liveness:
+    zeta: float = key(2.0, ge=1, dynamic=True, doc="required speed ratio")
+    thresh: float = key("${lpjax.thresh_from_zeta:${liveness.zeta}}", ge=0, le=math.pi, dynamic=True, doc="[rad]")
+    epsilon: float = key(1.0e-8, gt=0, dynamic=True)
+    speed_floor: float = key(1.0e-3, ge=0, dynamic=True, doc="[m/s]")
+
+
+@dataclass
+class Sensor:
+    point_budget: int = key(10000, ge=1, doc="points shared among the spheres one robot sees")
+    robot_radius: float = key(0.1, gt=0, dynamic=True, doc="[m]")
+
+
+@dataclass
+class Metrics:
+    arrival_radius: float = key(0.1, gt=0, dynamic=True, doc="[m]")
+    collision_distance: float = key(0.2, ge=0, dynamic=True, doc="[m]")
+
+
+@dataclass
+class Mc:
+    runs: int = key(255, ge=1, doc="perturbed runs per grid point (the nominal run is added)")
+    seed: int = key(0, ge=0, le=2**32 - 1, dynamic=True)
+    init_noise: float = key(0.02, ge=0, dynamic=True, doc="[m] std of the start jitter")
+    chunk: int = key(256, ge=1, doc="runs per compiled batch")
+    shard: Optional[str] = key(None, check=_shard, allowed="null or 'i/n' with integers 0 <= i < n",
+                               doc="run only the runs with index % n == i of every grid point")
+    devices: int = key(0, ge=0, doc="JAX devices to shard a chunk over (0: all local devices)")
+    compile_cache: Optional[str] = key("~/.cache/lpjax/jax-cache", doc="JAX persistent compilation cache (null: off)")
+
+
+@dataclass
+class ConfigSchema:
+    scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
+    controller: ControllerSchema = field(default_factory=ControllerSchema)
+    fidelity: FidelitySchema = field(default_factory=FidelitySchema)
+    sim: Sim = field(default_factory=Sim)
+    plant: Plant = field(default_factory=Plant)
+    nominal: Nominal = field(default_factory=Nominal)
+    tracking: Tracking = field(default_factory=Tracking)
+    cbf: Cbf = field(default_factory=Cbf)
+    liveness: Liveness = field(default_factory=Liveness)
+    sensor: Sensor = field(default_factory=Sensor)
+    metrics: Metrics = field(default_factory=Metrics)
+    mc: Mc = field(default_factory=Mc)
+    record: List[int] = key([], check=_run_indices, doc="run indices whose trajectories are kept")
+
+
+ConfigStore.instance().store(name="lpjax_schema", node=ConfigSchema)
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """One leaf of the schema: dotted key, annotation, optional (null allowed), metadata."""
+
+    key: str
+    annotation: Any
+    optional: bool
+    meta: dict
+
+    @property
+    def kind(self) -> str:
+        base = self.annotation
+        if base in (int, "int"):
+            return "int"
+        if base in (float, "float"):
+            return "float"
+        if base in (bool, "bool"):
+            return "bool"
+        if base in (str, "str"):
+            return "str"
+        return "any"
+
+    def allowed(self) -> str:
+        m = self.meta
+        if m.get("allowed"):
+            return m["allowed"]
+        if m.get("check") is not None:
+            return m["check"](object()) or "valid"
+        kind = self.kind
+        if kind == "bool":
+            text = "true or false"
+        elif kind == "str":
+            text = f"one of [{', '.join(m['choices'])}]" if m.get("choices") else "a string"
+        else:
+            text = "an integer" if kind == "int" else ("a number" if m.get("infinite") else "a finite number")
+            bounds = _bounds_text(m)
+            if bounds:
+                text += " " + bounds
+        return ("null or " + text) if self.optional else text
+
+
+def _fmt_bound(value) -> str:
+    if value == math.pi:
+        return "pi"
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
+def _bounds_text(m: dict) -> str:
+    low = ("[", m["ge"]) if m.get("ge") is not None else (("(", m["gt"]) if m.get("gt") is not None else None)
+    high = ("]", m["le"]) if m.get("le") is not None else ((")", m["lt"]) if m.get("lt") is not None else None)
+    if low and high:
+        return f"in {low[0]}{_fmt_bound(low[1])}, {_fmt_bound(high[1])}{high[0]}"
+    if low:
+        return (">= " if low[0] == "[" else "> ") + _fmt_bound(low[1])
+    if high:
+        return ("<= " if high[0] == "]" else "< ") + _fmt_bound(high[1])
+    return ""
+
+
+def _unwrap(annotation) -> tuple[Any, bool]:
+    """(base annotation, optional) of an annotation string/type from ``from __future__ annotations``."""
+    if isinstance(annotation, str):
+        if annotation.startswith("Optional[") and annotation.endswith("]"):
+            return annotation[len("Optional["):-1], True
+        return annotation, False
+    return annotation, False
+
+
+def _schema_classes():
+    return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, FidelitySchema, Sim,
+                                          Plant, Nominal, Tracking, Cbf, Liveness, Sensor, Metrics, Mc, ConfigSchema)}
+
+
+def _walk(cls, prefix: str, leaves: dict, nodes: dict) -> None:
+    classes = _schema_classes()
+    nodes[prefix] = cls
+    for f in dataclasses.fields(cls):
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        base, optional = _unwrap(f.type)
+        if isinstance(base, str) and base in classes:
+            _walk(classes[base], name, leaves, nodes)
+        else:
+            leaves[name] = KeySpec(name, base, optional, dict(f.metadata))
+
+
+#: Every leaf key (dotted) -> its :class:`KeySpec`; ``NODES``: every dict node -> its dataclass.
+KEYS: dict[str, KeySpec] = {}
+NODES: dict[str, type] = {}
+_walk(ConfigSchema, "", KEYS, NODES)
+
+#: Keys that only change traced arrays (initial conditions or SimParams): sweeping them shares a compile.
+DYNAMIC_KEYS = frozenset(k for k, spec in KEYS.items() if spec.meta.get("dynamic"))
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _is_finite_number(value) -> bool:
+    return _is_number(value) and math.isfinite(value)
+
+
+def value_error(spec: KeySpec, value) -> str | None:
+    """Why ``value`` is not allowed for ``spec`` (None when it is)."""
+    m = spec.meta
+    if value is None:
+        return None if spec.optional else spec.allowed()
+    if m.get("check") is not None:
+        return m["check"](value)
+    kind = spec.kind
+    if kind == "bool":
+        ok = isinstance(value, bool)
+    elif kind == "str":
+        ok = isinstance(value, str) and (not m.get("choices") or value in m["choices"])
+    elif kind in ("int", "float"):
+        ok = _is_int(value) if kind == "int" else _is_number(value)
+        if ok and isinstance(value, float):
+            ok = not math.isnan(value) and (m.get("infinite") or math.isfinite(value))
+        if ok:
+            ok = ((m.get("ge") is None or value >= m["ge"]) and (m.get("gt") is None or value > m["gt"])
+                  and (m.get("le") is None or value <= m["le"]) and (m.get("lt") is None or value < m["lt"]))
+    else:
+        ok = True
+    return None if ok else spec.allowed()
+
+
+def _show(value) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null"
+    return str(value)
+
+
+def error_line(key_name: str, value, allowed: str) -> str:
+    """The one-line message: ``key=value: must be <allowed>``."""
+    return f"{key_name}={_show(value)}: must be {allowed}"
+
+
+def unknown_key_line(key_name: str, value) -> str:
+    """``key=value: unknown key`` with the keys allowed at that level and the closest match."""
+    parent = key_name.rpartition(".")[0]
+    siblings = sorted(k.rpartition(".")[2] for k in list(KEYS) + list(NODES) if k and k.rpartition(".")[0] == parent)
+    text = f"{key_name}={_show(value)}: unknown key; {parent or 'the top level'} has {', '.join(siblings)}"
+    close = difflib.get_close_matches(key_name, [k for k in KEYS if k.rpartition(".")[0] == parent]
+                                      or list(KEYS), n=1)
+    if close:
+        text += f" (did you mean {close[0]}?)"
+    return text
+
+
+def check_override(key_name: str, values: list, group_options: dict[str, list[str]] | None = None) -> None:
+    """Check one command-line override (every element of a sweep) before anything is composed.
+
+    ``key_name`` is the dotted key (or a group name); ``values`` the parsed values. Raises
+    :class:`ConfigError`. Hydra's own keys (``hydra.*``, ``hydra/...``) are left to Hydra.
+    """
+    if key_name == "hydra" or key_name.startswith(("hydra.", "hydra/")):
+        return
+    if key_name in GROUPS:
+        options = (group_options or {}).get(key_name)
+        for value in values:
+            if options is not None and value not in options:
+                raise ConfigError(error_line(key_name, value, f"one of [{', '.join(options)}]"))
+        return
+    spec = KEYS.get(key_name)
+    if spec is None:
+        if key_name in NODES:
+            return  # a whole node (e.g. scenario.region={...}): checked after composition
+        raise ConfigError(unknown_key_line(key_name, values[0] if values else None))
+    for value in values:
+        if isinstance(value, str) and "${" in value:
+            continue  # an interpolation: checked once resolved
+        problem = value_error(spec, value)
+        if problem is not None:
+            raise ConfigError(error_line(key_name, value, problem))
+
+
+def validate(cfg) -> None:
+    """Check a composed config (DictConfig or dict, without ``hydra``) against the schema.
+
+    Unknown keys, wrong types, out-of-range values and inconsistent structure (goals vs starts,
+    radii vs centres, ``record`` vs ``mc.runs``) raise :class:`ConfigError` with one line.
+    """
+    if OmegaConf.is_config(cfg):
+        try:
+            data = OmegaConf.to_container(cfg, resolve=True)
+        except Exception as error:  # an interpolation that does not resolve
+            raise ConfigError(str(error).strip().splitlines()[0]) from None
+    else:
+        data = cfg
+    data = {k: v for k, v in data.items() if k != "hydra"}
+    _check_node(data, "")
+    # structure across keys
+    starts, goals = data["scenario"]["starts"], data["scenario"]["goals"]
+    if len(goals) != len(starts) or len(goals[0]) != len(starts[0]):
+        raise ConfigError(error_line("scenario.goals", goals, f"one goal per start, like scenario.starts={starts}"))
+    centers, radii = data["scenario"]["obstacles"]["centers"], data["scenario"]["obstacles"]["radii"]
+    if isinstance(radii, list) and len(radii) != len(centers):
+        raise ConfigError(error_line("scenario.obstacles.radii", radii, f"one radius per centre ({len(centers)})"))
+    runs = data["mc"]["runs"]
+    if any(r > runs for r in data["record"]):
+        raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))
+
+
+def _check_node(node, prefix: str) -> None:
+    if not isinstance(node, dict):
+        raise ConfigError(error_line(prefix, node, "a mapping"))
+    for name, value in node.items():
+        full = f"{prefix}.{name}" if prefix else name
+        if full in NODES:
+            _check_node(value, full)
+        elif full in KEYS:
+            if value == "???":
+                raise ConfigError(error_line(full, value, "set (it has no default)"))
+            problem = value_error(KEYS[full], value)
+            if problem is not None:
+                raise ConfigError(error_line(full, value, problem))
+        else:
+            raise ConfigError(unknown_key_line(full, value))
+    required = [k for k in KEYS if k.rpartition(".")[0] == prefix and k.rpartition(".")[2] not in node]
+    if required:
+        raise ConfigError(error_line(required[0], None, KEYS[required[0]].allowed() + " (the key is missing)"))
