@@ -106,10 +106,6 @@ def compose_points(points: list[GridPoint]):
                 raise ConfigError(str(error).strip().splitlines()[0]) from None
             validate(cfg)
             configs.append((cfg, hydra_cfg))
-    shards = {cfg.mc.shard for cfg, _ in configs}
-    if len(shards) > 1:
-        raise ConfigError(f"mc.shard={','.join(sorted(map(str, shards)))}: must be one value per process; "
-                          "run the shards as jobs with -m (hydra/launcher=joblib or submitit_slurm)")
     return configs
 
 
@@ -301,7 +297,13 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     from lpjax.results import summarize
     from lpjax.store import ChunkStore, file_sha256, write_json
 
+    from lpjax.schema import ConfigError
+
     configs = compose_points(points)
+    shards = {cfg.mc.shard for cfg, _ in configs}
+    if len(shards) > 1:
+        raise ConfigError(f"mc.shard={','.join(sorted(map(str, shards)))}: must be one value per process; "
+                          "run the shards as jobs with -m (hydra/launcher=joblib or submitit_slurm)")
     grid_keys = list(points[0].values) if points else []
     if output_dir is None:
         output_dir = str(configs[0][1].run.dir)
