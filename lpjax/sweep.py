@@ -39,7 +39,17 @@ def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
     """Split Hydra overrides into the fixed ones and the grid of swept values (Cartesian product)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    parsed = OverridesParser.create().parse_overrides(overrides)
+    from hydra.errors import OverrideParseException
+
+    from lpjax.schema import ConfigError
+
+    parser = OverridesParser.create()
+    parsed = []
+    for line in overrides:
+        try:
+            parsed.extend(parser.parse_overrides([line]))
+        except OverrideParseException as error:
+            raise ConfigError(f"{line}: not valid override syntax ({str(error).strip().splitlines()[0]})") from None
     fixed, swept = [], []
     for override in parsed:
         if override.is_sweep_override():
