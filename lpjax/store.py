@@ -108,16 +108,21 @@ def fingerprints(points: list[dict], grid_keys: list[str]) -> dict:
             _drop(config, dotted)
         cleaned.append({"values": point["values"], "config": config})
     code = code_hash()
+    import jax
+    import jaxlib
+
+    # what else decides the bits: JAX's version and its default precision (read without starting a backend)
+    numerics = {"jax": jax.__version__, "jaxlib": jaxlib.__version__, "x64": bool(jax.config.jax_enable_x64)}
 
     def digest(items):
-        text = json.dumps({"format": FORMAT, "grid_keys": grid_keys, "points": items, "code": code},
-                          sort_keys=True, default=str)
+        text = json.dumps({"format": FORMAT, "grid_keys": grid_keys, "points": items, "code": code,
+                           "numerics": numerics}, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()
 
     without_shard = copy.deepcopy(cleaned)
     for item in without_shard:
         _drop(item["config"], "mc.shard")
-    return {"run": digest(cleaned), "sweep": digest(without_shard), "code": code}
+    return {"run": digest(cleaned), "sweep": digest(without_shard), "code": code, "numerics": numerics}
 
 
 def _flatten(tree, prefix=""):
@@ -145,6 +150,8 @@ def describe_difference(old: dict, new: dict) -> str:
         return f"swept keys {old.get('grid_keys')} there, {new['grid_keys']} here"
     if old.get("fingerprint", {}).get("code") != new["fingerprint"]["code"]:
         return "written by different lpjax code"
+    if old.get("fingerprint", {}).get("numerics") != new["fingerprint"]["numerics"]:
+        return f"JAX numerics {old.get('fingerprint', {}).get('numerics')} there, {new['fingerprint']['numerics']} here"
     return "a different fingerprint"
 
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import os
+import socket
 import sys
 import time
 from typing import Any
@@ -187,7 +187,7 @@ def plan_groups(points: list[GridPoint], configs) -> list[GroupPlan]:
     return plans
 
 
-def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs) -> "pd.DataFrame":
+def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs):
     """The per-run rows of runs [start, stop) of a group."""
     import pandas as pd
 
@@ -349,6 +349,8 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             "device_kind": jax.devices()[0].device_kind,
             "num_devices": jax.device_count(),
             "argv": sys.argv,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
             "wall_s": wall_s,
             "groups": timings,
             "total_runs": int(len(runs)),
