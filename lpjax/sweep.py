@@ -7,10 +7,18 @@ compiled, vmapped program; each combination of static values (scenario, controll
 steps, ...) is a group compiled once. ``-m``/``--multirun`` keeps its Hydra meaning: one job per
 value through any Hydra launcher, each job a batch of its own.
 
+Every override is checked against the schema (``lpjax.schema``: types, ranges, choices, unknown
+keys), each element of a sweep list on its own, then every grid point's composed config, before
+anything compiles: a bad value is one line on stderr and exit code 2, with nothing written.
+
 Outputs, in Hydra's run directory (``hydra.run.dir=...``): ``runs.parquet`` (one row per run),
 ``summary.csv`` (one row per grid point), ``config.yaml`` (the resolved config of each grid
-point), ``meta.json`` (versions, device, timings) and, with ``record=[...]``, the recorded
-trajectories (``trajectories.npz``) and a top-down plot (``trajectories.png``).
+point), ``meta.json`` (versions, device, timings, chunks computed/reused) and, with
+``record=[...]``, the recorded trajectories (``trajectories.npz``) and a top-down plot
+(``trajectories.png``). Results are written per chunk as they finish (``chunks/``, see
+``lpjax.store``): rerunning the same command in the same directory resumes after a crash or a kill.
+``mc.shard=i/n`` runs the runs with index % n == i of every grid point; ``python -m lpjax.merge``
+combines the shards.
 """
 
 from __future__ import annotations
