@@ -1,6 +1,10 @@
 """A run's result depends only on its config and seed: the same bits whatever the number of runs,
-the chunk size, the other grid points of the sweep, or the shard split (merged back)."""
+the chunk size, the other grid points of the sweep, or the shard split (merged back).
 
+Sweeps run in-process with JAX's default precision (x64 off, as ``python -m lpjax.sweep`` runs;
+the test session turns x64 on for its float64 oracles)."""
+
+import jax
 import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
@@ -13,7 +17,8 @@ KEY = ["run", "seed", "nominal"]
 
 def run(tmp_path, name, *overrides):
     _, points = sweep.expand_overrides([*BASE, *overrides])
-    return sweep.execute(points, output_dir=str(tmp_path / name), quiet=True)["runs"]
+    with jax.enable_x64(False):
+        return sweep.execute(points, output_dir=str(tmp_path / name), quiet=True)["runs"]
 
 
 def metrics_only(frame):

@@ -15,20 +15,28 @@ from lpjax.config import scenario_from_config, sim_config_from_config, sim_param
 from lpjax.results import summarize
 from lpjax.scenario import run_seed
 
-BATCH = 6
-FAULTY = 3
+BATCH = 4  # the chunk shape of the other forest tests: one compiled program
+FAULTY = 2
+
+
+@pytest.fixture(autouse=True)
+def default_precision():
+    """Run as ``python -m lpjax.sweep`` does, with x64 off (the session turns it on for oracles)."""
+    with jax.enable_x64(False):
+        yield
 
 
 @pytest.fixture(scope="module")
 def batch():
-    cfg = compose_config("scenario=forest", "sim.steps=20")
-    scenario = scenario_from_config(cfg)
-    config = sim_config_from_config(cfg)
-    params = batching.stack_params([sim_params_from_config(cfg)], [BATCH])
     seeds = np.array([run_seed(0, i) for i in range(BATCH)], np.uint32)
     noises = np.full(BATCH, 0.02, np.float32)
     nominal = np.arange(BATCH) == 0
-    clean = batching.simulate_chunk(seeds, noises, nominal, scenario, params, config)[0]
+    with jax.enable_x64(False):
+        cfg = compose_config("scenario=forest", "sim.steps=20")
+        scenario = scenario_from_config(cfg)
+        config = sim_config_from_config(cfg)
+        params = batching.stack_params([sim_params_from_config(cfg)], [BATCH])
+        clean = batching.simulate_chunk(seeds, noises, nominal, scenario, params, config)[0]
     return scenario, config, params, seeds, noises, nominal, jax.tree.map(np.asarray, clean)
 
 
@@ -40,7 +48,7 @@ def _non_finite_start(noises, params):
 def _diverging_integrator(noises, params):
     # the run's RK4 sub-step is 0.02 s instead of control_dt / substeps = 0.001 s (the config
     # cannot say this): 20 such steps per control step make the attitude loop unstable and the
-    # state overflows a few control steps in (step 5 here)
+    # state overflows a few control steps in
     plant = params.plant._replace(substep_dt=params.plant.substep_dt.at[FAULTY].set(0.02))
     return noises, params._replace(plant=plant)
 

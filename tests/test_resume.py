@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import jax
 import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
@@ -42,16 +43,24 @@ def meta(out):
     return json.loads((out / "meta.json").read_text())
 
 
+def run_in_process(out, *extra):
+    """The same sweep in this process, at the CLI's precision (x64 off; the session turns it on)."""
+    _, points = sweep.expand_overrides([*ARGS, *extra])
+    with jax.enable_x64(False):
+        return sweep.execute(points, output_dir=str(out), quiet=True)
+
+
 @pytest.fixture(scope="session")
-def uninterrupted(tmp_path_factory, sweep_env):
+def uninterrupted(tmp_path_factory):
+    """The uninterrupted run (in this process: its bits equal a subprocess's, which the
+    comparisons below also check)."""
     out = tmp_path_factory.mktemp("resume") / "clean"
-    result = subprocess.run(command(out), capture_output=True, text=True, env=sweep_env, timeout=600)
-    assert result.returncode == 0, result.stderr
+    run_in_process(out)
     return out
 
 
 @pytest.fixture(scope="module")
-def killed_and_resumed(tmp_path_factory, sweep_env, uninterrupted):
+def killed_and_resumed(tmp_path_factory, sweep_env):
     out = tmp_path_factory.mktemp("resume") / "killed"
     process = subprocess.Popen(command(out), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=sweep_env)
     deadline = time.monotonic() + 300
@@ -81,7 +90,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(killed_and_resumed, uni
     assert meta(uninterrupted)["chunks_computed"] == TOTAL_CHUNKS
 
 
-def test_truncated_corrupted_or_unrecorded_chunks_are_recomputed(killed_and_resumed, uninterrupted, sweep_env):
+def test_truncated_corrupted_or_unrecorded_chunks_are_recomputed(killed_and_resumed, uninterrupted):
     out, _, _ = killed_and_resumed
     chunks = out / "chunks"
     truncated, flipped, unrecorded = "g000-00000000", "g000-00000048", "g000-00000092"
@@ -91,8 +100,7 @@ def test_truncated_corrupted_or_unrecorded_chunks_are_recomputed(killed_and_resu
     data[len(data) // 2] ^= 0xFF  # one flipped byte in the middle: same size, parquet may even read it
     (chunks / f"{flipped}.parquet").write_bytes(bytes(data))
     (chunks / f"{unrecorded}.json").unlink()  # as if killed between the data file and its record
-    result = subprocess.run(command(out), capture_output=True, text=True, env=sweep_env, timeout=600)
-    assert result.returncode == 0, result.stderr
+    run_in_process(out)
     assert (meta(out)["chunks_computed"], meta(out)["chunks_reused"]) == (3, TOTAL_CHUNKS - 3)
     assert_frame_equal(pd.read_parquet(out / "runs.parquet"), pd.read_parquet(uninterrupted / "runs.parquet"),
                        check_exact=True)

@@ -8,6 +8,7 @@ import sys
 import pandas as pd
 from pandas.testing import assert_frame_equal
 
+from lpjax import merge
 from test_resume import ARGS, sweep_env, uninterrupted  # noqa: F401 (session fixtures)
 
 
@@ -24,9 +25,7 @@ def test_joblib_shards_merge_to_the_unsharded_run(tmp_path, sweep_env, uninterru
     pids = [json.loads((sweep_dir / str(job) / "meta.json").read_text())["pid"] for job in (0, 1)]
     assert pids[0] != pids[1]
     out = tmp_path / "merged"
-    merged = subprocess.run([sys.executable, "-m", "lpjax.merge", str(sweep_dir / "0"), str(sweep_dir / "1"),
-                             "--out", str(out)], capture_output=True, text=True, env=sweep_env, timeout=300)
-    assert merged.returncode == 0, merged.stderr
+    assert merge.main([str(sweep_dir / "0"), str(sweep_dir / "1"), "--out", str(out)]) == 0
     assert_frame_equal(pd.read_parquet(out / "runs.parquet"), pd.read_parquet(uninterrupted / "runs.parquet"),
                        check_exact=True)
     for name in ("runs.parquet", "summary.csv", "config.yaml"):
