@@ -407,13 +407,18 @@ def error_line(key_name: str, value, allowed: str) -> str:
     return f"{key_name}={_show(value)}: must be {allowed}"
 
 
-def unknown_key_line(key_name: str, value) -> str:
-    """``key=value: unknown key`` with the keys allowed at that level and the closest match."""
-    parent = key_name.rpartition(".")[0]
+def unknown_key_line(key_name: str, value, shown: str | None = None) -> str:
+    """``key=value: unknown key`` with the keys allowed at the first unknown level and the closest match."""
+    parts = key_name.split(".")
+    depth = next((i for i in range(1, len(parts) + 1) if ".".join(parts[:i]) not in KEYS and ".".join(parts[:i])
+                  not in NODES), len(parts))
+    parent = ".".join(parts[:depth - 1])
+    unknown = ".".join(parts[:depth])
     siblings = sorted(k.rpartition(".")[2] for k in list(KEYS) + list(NODES) if k and k.rpartition(".")[0] == parent)
-    text = f"{key_name}={_show(value)}: unknown key; {parent or 'the top level'} has {', '.join(siblings)}"
-    close = difflib.get_close_matches(key_name, [k for k in KEYS if k.rpartition(".")[0] == parent]
-                                      or list(KEYS), n=1)
+    text = f"{shown or f'{key_name}={_show(value)}'}: unknown key {unknown}; {parent or 'the top level'} has " \
+           f"{', '.join(siblings)}"
+    candidates = [k for k in list(KEYS) + list(NODES) if k and k.rpartition(".")[0] == parent]
+    close = difflib.get_close_matches(unknown, candidates, n=1)
     if close:
         text += f" (did you mean {close[0]}?)"
     return text
@@ -436,7 +441,12 @@ def check_override(key_name: str, values: list, group_options: dict[str, list[st
     spec = KEYS.get(key_name)
     if spec is None:
         if key_name in NODES:
-            return  # a whole node (e.g. scenario.region={...}): checked after composition
+            for value in values:  # a whole node (e.g. scenario.region={...}): its keys are checked once composed
+                if not isinstance(value, dict):
+                    keys = sorted(k.rpartition(".")[2] for k in list(KEYS) + list(NODES)
+                                  if k and k.rpartition(".")[0] == key_name)
+                    raise ConfigError(error_line(key_name, value, f"a mapping of {', '.join(keys)}"))
+            return
         raise ConfigError(unknown_key_line(key_name, values[0] if values else None))
     for value in values:
         if isinstance(value, str) and "${" in value:
@@ -444,6 +454,16 @@ def check_override(key_name: str, values: list, group_options: dict[str, list[st
         problem = value_error(spec, value)
         if problem is not None:
             raise ConfigError(error_line(key_name, value, problem))
+
+
+def check_delete(key_name: str) -> None:
+    """``~key``: a schema key or group cannot be deleted (every key is read); Hydra's own may be."""
+    if key_name == "hydra" or key_name.startswith(("hydra.", "hydra/")):
+        return
+    if key_name in KEYS or key_name in NODES or key_name in GROUPS:
+        raise ConfigError(f"~{key_name}: a key of the lpjax config cannot be deleted; set it to an allowed value "
+                          "(lpjax/schema.py)")
+    raise ConfigError(unknown_key_line(key_name, None, shown=f"~{key_name}"))
 
 
 def validate(cfg) -> None:
@@ -488,6 +508,8 @@ def _check_node(node, prefix: str) -> None:
                 raise ConfigError(error_line(full, value, problem))
         else:
             raise ConfigError(unknown_key_line(full, value))
-    required = [k for k in KEYS if k.rpartition(".")[0] == prefix and k.rpartition(".")[2] not in node]
+    required = [k for k in list(KEYS) + list(NODES)
+                if k and k.rpartition(".")[0] == prefix and k.rpartition(".")[2] not in node]
     if required:
-        raise ConfigError(error_line(required[0], None, KEYS[required[0]].allowed() + " (the key is missing)"))
+        allowed = KEYS[required[0]].allowed() if required[0] in KEYS else "a mapping"
+        raise ConfigError(error_line(required[0], None, allowed + " (the key is missing)"))

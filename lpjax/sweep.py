@@ -77,19 +77,20 @@ def check_overrides(points: list[GridPoint], group_options: dict[str, list[str]]
     """Check every override of every grid point against the schema (types, ranges, unknown keys)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from lpjax.schema import check_override
+    from lpjax.schema import check_delete, check_override
 
     parser = OverridesParser.create()
     seen = set()
     for point in points:
         for override in parser.parse_overrides(point.overrides):
-            if override.input_line in seen or override.is_delete():
+            if override.input_line in seen:
                 continue
             seen.add(override.input_line)
             key = override.key_or_group
-            if override.package:  # group@package=option
-                continue
-            check_override(key, [override.value()], group_options)
+            if override.is_delete():
+                check_delete(key)
+            elif not override.package:  # (group@package=option is Hydra's to check)
+                check_override(key, [override.value()], group_options)
 
 
 def compose_points(points: list[GridPoint]):
