@@ -314,9 +314,8 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     from tqdm.auto import tqdm
 
     from lpjax.results import summarize
-    from lpjax.store import ChunkStore, file_sha256, write_json
-
     from lpjax.schema import ConfigError
+    from lpjax.store import ChunkStore, file_sha256, write_json
 
     configs = compose_points(points)
     shards = {cfg.mc.shard for cfg, _ in configs}
@@ -330,6 +329,8 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     manifest = sweep_manifest(points, configs, grid_keys, plans)
     store = ChunkStore(output_dir, manifest)
     store.open()
+    # nothing above starts JAX's backend: device and compile-cache set-up (mc.devices,
+    # mc.compile_cache) belongs here, before the first computation below
     try:
         total_runs = sum(len(plan.run) for plan in plans)
         frames, timings, records = [], [], []
