@@ -42,3 +42,17 @@ def test_multirun_parent_does_not_start_jax(tmp_path, sweep_env):  # noqa: F811
                             cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert "backends 0" in result.stdout
+
+
+def test_launcher_examples_compose():
+    """The shipped launcher configs select the joblib (loky) and Slurm launchers."""
+    from hydra import compose, initialize_config_module
+
+    import lpjax.schema  # noqa: F401 (registers the schema)
+
+    with initialize_config_module("lpjax.conf", version_base=None):
+        local = compose("config", overrides=["hydra/launcher=lpjax_local"], return_hydra_config=True).hydra.launcher
+        slurm = compose("config", overrides=["hydra/launcher=lpjax_slurm", "hydra.launcher.partition=cpu"],
+                        return_hydra_config=True).hydra.launcher
+    assert local._target_.endswith("JoblibLauncher") and local.backend == "loky" and local.n_jobs == 2
+    assert slurm._target_.endswith("SlurmLauncher") and slurm.partition == "cpu"
