@@ -3,11 +3,11 @@
 # from the command line: `python -m lpjax.sweep liveness.thresh=0.1,0.3,0.5`.
 # Every key's type, range and default is in lpjax/schema.py (the first default below).
 defaults:
-  - lpjax_schema
+  - lpjax_schema      # the schema: types, ranges and defaults of every key (lpjax/schema.py)
+  - _self_            # first after it, so that a preset's values (e.g. fidelity=reference's liveness.zeta) win
   - scenario: doorway
   - controller: livepoint
   - fidelity: paper
-  - _self_
 
 sim:
   steps: 400          # control steps per run
@@ -26,6 +26,8 @@ nominal:
   taper_distance: 0.5    # [m] the reference speed tapers linearly inside this distance of the goal
   state_weight: 1.0      # LQR Q = state_weight * I6
   input_weight: 1.0      # LQR R = input_weight * I3
+  reference_end_time: 20.0        # rebuilt cosine reference (fidelity.reference_trajectory=rebuilt_cosine):
+  reference_horizon_divisor: 4.0  #   horizon Ts = (reference_end_time - t) / reference_horizon_divisor
 
 tracking:
   attitude_gain: 0.08    # K_R

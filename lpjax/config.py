@@ -67,6 +67,11 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         liveness_approaching_only=bool(cfg.fidelity.liveness_approaching_only),
         normalize_y=bool(cfg.fidelity.normalize_desired_y),
         record=record,
+        reference_trajectory=str(cfg.fidelity.reference_trajectory),
+        stale_neighbors=bool(cfg.fidelity.stale_neighbors),
+        perturbation=str(cfg.fidelity.perturbation),
+        yielding_robot=str(cfg.fidelity.yielding_robot),
+        stop_at_collision=bool(cfg.fidelity.stop_at_collision),
     )
 
 
@@ -82,6 +87,7 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         gravity=cfg.plant.gravity,
         substep_dt=cfg.sim.control_dt / cfg.sim.substeps,
         dtype=dtype,
+        divide_by_mass=bool(cfg.fidelity.divide_by_mass),
     )
     return SimParams(
         plant=plant,
@@ -96,6 +102,8 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         speed_floor=scalar(cfg.liveness.speed_floor),
         preferred_speed=scalar(cfg.nominal.preferred_speed),
         taper_distance=scalar(cfg.nominal.taper_distance),
+        reference_end_time=scalar(cfg.nominal.reference_end_time),
+        reference_horizon_divisor=scalar(cfg.nominal.reference_horizon_divisor),
         control_dt=scalar(cfg.sim.control_dt),
         arrival_radius=scalar(cfg.metrics.arrival_radius),
         collision_distance=scalar(cfg.metrics.collision_distance),

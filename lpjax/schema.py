@@ -8,8 +8,8 @@ metadata (:func:`key`); :func:`validate` checks a composed config against them a
 :func:`check_override` checks a command-line value (each element of a sweep list on its own)
 before anything is composed, so a bad value never reaches a compile.
 
-Nothing here imports JAX's numerics or starts a backend: the ``-m`` parent process validates
-with it before Hydra launchers fork or spawn their jobs.
+Nothing here starts JAX's backend (importing the modules whose choices it names does not): the
+``-m`` parent process validates with it before Hydra launchers start their jobs.
 """
 
 from __future__ import annotations
@@ -23,7 +23,9 @@ from typing import Any, Callable, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
+from lpjax.barrier import HESSIANS
 from lpjax.liveness import threshold_from_zeta
+from lpjax.rollout import DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
 
 if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
     OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
@@ -157,19 +159,21 @@ class ControllerSchema:
 
 @dataclass
 class FidelitySchema:
-    """Flags where the paper and its released code differ (``conf/fidelity/``)."""
+    """Flags where the paper and its released code differ (``conf/fidelity/``; paper values here)."""
 
     name: str = key("paper", doc="paper | reference | any name of a custom preset")
-    derivatives: str = key("analytic", choices=("analytic", "quadratic_fit"))
-    hessian: str = key("plane", choices=("plane", "point"))
+    divide_by_mass: bool = key(True, dynamic=True, doc="plant v' = (f R e3 - m g e3) / m (code: no 1/m)")
+    reference_trajectory: str = key("goal_velocity", choices=REFERENCE_TRAJECTORIES)
+    derivatives: str = key("analytic", choices=DERIVATIVES)
+    hessian: str = key("plane", choices=HESSIANS)
     normalize_desired_y: bool = key(True)
     planar_clamp: bool = key(True)
+    stale_neighbors: bool = key(False)
     liveness_fold: bool = key(True)
     liveness_approaching_only: bool = key(True)
-    divide_by_mass: bool = key(True, doc="the plant's 1/m (released code: false)")
-    reference_trajectory: str = key("goal_velocity", choices=("goal_velocity", "rebuilt_cosine"))
-    stale_neighbors: bool = key(False)
-    perturbation: str = key("speed_reference", choices=("speed_reference", "velocity_state"))
+    perturbation: str = key("speed_reference", choices=PERTURBATIONS)
+    yielding_robot: str = key("slower", choices=YIELDING_ROBOTS)
+    stop_at_collision: bool = key(True)
 
 
 @dataclass
@@ -177,7 +181,7 @@ class Sim:
     steps: int = key(400, ge=1, doc="control steps per run")
     substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step")
     control_dt: float = key(0.02, gt=0, doc="[s] control period")
-    order: str = key("sequential", choices=("sequential", "simultaneous"))
+    order: str = key("sequential", choices=ORDERS)
     dtype: str = key("float32", choices=("float32", "float64"))
     nearest: str = key("matmul", choices=("direct", "matmul"), doc="nearest-point computation")
 
@@ -195,6 +199,8 @@ class Nominal:
     taper_distance: float = key(0.5, gt=0, dynamic=True, doc="[m]")
     state_weight: float = key(1.0, gt=0, dynamic=True)
     input_weight: float = key(1.0, gt=0, dynamic=True)
+    reference_end_time: float = key(20.0, dynamic=True, doc="[s] rebuilt cosine reference: Ts = (end - t) / divisor")
+    reference_horizon_divisor: float = key(4.0, gt=0, dynamic=True)
 
 
 @dataclass

@@ -27,6 +27,8 @@ from typing import Any, Callable
 
 import pandas as pd
 
+from lpjax.schema import ConfigError
+
 FORMAT = 1
 MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
@@ -39,8 +41,9 @@ _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
-class StoreError(ValueError):
-    """The output directory cannot be used for this sweep (one line for the user)."""
+class StoreError(ConfigError):
+    """The output directory cannot be used for this sweep (one line for the user; a ConfigError, so
+    every entry point that reports bad input reports it the same way)."""
 
 
 def atomic_write(path: str, write: Callable[[str], Any]) -> None:

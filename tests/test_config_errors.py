@@ -61,6 +61,11 @@ INVALID = [
     (["fidelity.planar_clamp=maybe"], "fidelity.planar_clamp", "maybe"),
     (["fidelity.reference_trajectory=spline"], "fidelity.reference_trajectory", "spline"),
     (["fidelity.perturbation=position"], "fidelity.perturbation", "position"),
+    (["fidelity.yielding_robot=middle"], "fidelity.yielding_robot", "middle"),
+    (["fidelity.stop_at_collision=sometimes"], "fidelity.stop_at_collision", "sometimes"),
+    (["fidelity=reference", "fidelity.divide_by_mass=0"], "fidelity.divide_by_mass", "0"),
+    (["nominal.reference_horizon_divisor=0"], "nominal.reference_horizon_divisor", "0"),
+    (["nominal.reference_end_time=inf"], "nominal.reference_end_time", "inf"),
     (["controller.liveness=2"], "controller.liveness", "2"),
     (["plant.mass=0"], "plant.mass", "0"),
     (["plant.inertia=[1,2]"], "plant.inertia", "[1, 2]"),
@@ -115,7 +120,7 @@ def _leaves(tree, prefix=""):
 
 
 @pytest.mark.parametrize("group_choice", ["scenario=doorway", "scenario=forest", "scenario=intersection",
-                                          "controller=lol", "fidelity=paper"])
+                                          "controller=lol", "fidelity=paper", "fidelity=reference"])
 def test_schema_is_the_config_tree(group_choice):
     """Every key composed from conf/ is a schema key and every schema key is composed; the
     shipped configs validate."""
