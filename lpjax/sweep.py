@@ -235,14 +235,17 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
         config = sim_config_from_config(first)
         counts = [int((plan.point == index).sum()) for index, _ in plan.members]
         stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
-        # every missing block padded to a full chunk (repeating its last run): one compiled shape
-        index = np.concatenate([np.minimum(np.arange(start, start + plan.chunk), stop - 1) for start, stop in missing])
-        params = jax.tree.map(lambda x: x[index], stacked)
-        control_dt = np.asarray(stacked.control_dt)
+        stacked = jax.tree.map(np.asarray, stacked)  # host copies: cheap to index per block
+        control_dt = stacked.control_dt
         last = time.perf_counter()
-        chunks = batching.iterate_chunks(plan.seed[index], plan.noise[index], plan.nominal[index], params, scenario,
-                                         config, plan.chunk)
-        for (start, stop), (_, _, (metrics, _)) in zip(missing, chunks):
+        for start, stop in missing:
+            # one block = one batch of exactly one chunk, padded to the full chunk (repeating its last
+            # run) so that every block runs the same compiled program; how iterate_chunks splits a
+            # chunk (e.g. over devices) stays its own business
+            index = np.minimum(np.arange(start, start + plan.chunk), stop - 1)
+            (_, _, (metrics, _)), = batching.iterate_chunks(
+                plan.seed[index], plan.noise[index], plan.nominal[index], jax.tree.map(lambda x: x[index], stacked),
+                scenario, config, plan.chunk)
             n = stop - start
             metrics = jax.tree.map(lambda x: x[:n], metrics)
             frame = chunk_frame(plan, start, stop, metrics, control_dt[start:stop], grid_keys, configs)
