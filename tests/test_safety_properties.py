@@ -23,7 +23,7 @@ from lpjax import config as config_lib
 from lpjax.barrier import barrier_value
 from lpjax.geometry import hat
 from lpjax.plant import QuadState, advance, rest_state
-from lpjax.rollout import liveness_speed_factors, robot_command
+from lpjax.rollout import liveness_decision, robot_command
 
 SETTINGS = settings(max_examples=40, deadline=None)
 #: From rest the attitude loop needs ~0.3 s to tilt the body: over 1 s the robot gets up to speed
@@ -42,8 +42,8 @@ def forest():
     def control_step(state, goal):
         """One control step from ``state`` towards ``goal``: the state after it and h at every sub-step."""
         sc = scenario._replace(goals=goal[None])
-        states = jax.tree.map(lambda x: x[None], state)
-        thrust, moment, _ = robot_command(0, states, jnp.ones((1,), bool), jnp.ones(1), sc, params, sim)
+        thrust, moment, _ = robot_command(0, state, state.position[None], jnp.ones((1,), bool), 1.0, 0.0,
+                                          state.position, sc, params, sim)
         final, substeps = advance(state, thrust, moment, params.plant, sim.substeps, sim.planar, record_substeps=True)
         h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.delta))(substeps.position)
         return final, h
@@ -115,7 +115,8 @@ def liveness():
     @jax.jit
     def factors(position, velocity):
         states = QuadState(position, velocity, jnp.broadcast_to(jnp.eye(3), (2, 3, 3)), jnp.zeros((2, 3)))
-        return liveness_speed_factors(states, jnp.ones((2,), bool), params, sim)
+        decision = liveness_decision(states, jnp.ones((2,), bool), params, sim)
+        return decision.speed_factor, decision.flagged
 
     return factors, float(params.liveness_threshold)
 
