@@ -1,8 +1,10 @@
 # lpjax main configuration. Groups: scenario, controller (method), fidelity (preset of the
 # flags where the paper and its released code differ). Every key can be overridden and swept
 # from the command line: `python -m lpjax.sweep liveness.thresh=0.1,0.3,0.5`.
+# Every key's type, range and default is in lpjax/schema.py (the first default below).
 defaults:
-  - _self_            # first, so that a preset's values (e.g. fidelity=reference's liveness.zeta) win
+  - lpjax_schema      # the schema: types, ranges and defaults of every key (lpjax/schema.py)
+  - _self_            # first after it, so that a preset's values (e.g. fidelity=reference's liveness.zeta) win
   - scenario: doorway
   - controller: livepoint
   - fidelity: paper
@@ -55,5 +57,8 @@ mc:
   seed: 0
   init_noise: 0.02   # [m] std of the start-position jitter (x, y)
   chunk: 256         # runs per compiled batch
+  shard: null        # 'i/n': only the runs with index % n == i of every grid point (merge: python -m lpjax.merge)
+  devices: 0         # JAX devices a chunk is sharded over (0: all local devices)
+  compile_cache: ~/.cache/lpjax/jax-cache   # JAX persistent compilation cache (null: off)
 
 record: []           # run indices whose trajectories are kept and plotted
