@@ -54,3 +54,8 @@ def path_clearance_np(path: np.ndarray, centers: np.ndarray, inflated: np.ndarra
     if path.shape[0] == 1:
         return segments_clearance_np(path, path, centers, inflated)
     return segments_clearance_np(path[:-1], path[1:], centers, inflated)
+
+
+def points_clearance_np(points: np.ndarray, centers: np.ndarray, inflated: np.ndarray) -> np.ndarray:
+    """Clearance (n,) of each point (n, 2) to the discs (a point is a zero-length segment)."""
+    return segments_clearance_np(points, points, centers, inflated)

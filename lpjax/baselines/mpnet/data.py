@@ -99,6 +99,7 @@ def solve_with_rrt_star(seed: int, disc_maps: list, problems: list, config: RRTS
     solve = batched_rrt_star(config)
     base = jax.random.key(seed)
     out = []
+    batch = min(batch, len(problems))
     for first in range(0, len(problems), batch):
         chunk = problems[first : first + batch]
         pad = batch - len(chunk)  # keep one compiled shape

@@ -1,0 +1,212 @@
+"""MPNet baseline: expert data, training, planning with the committed weights, path reference.
+
+Every path is judged by :func:`segment_hits_disc`, an exact check written independently of the
+package's (roots of |a + t (b - a) - c|^2 = R^2 on [0, 1] instead of a clamped projection).
+"""
+
+import json
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lpjax.baselines.mpnet import networks
+from lpjax.baselines.mpnet.data import expert_data, make_maps_and_problems, training_pairs
+from lpjax.baselines.mpnet.maps import (
+    CLOUD_POINTS,
+    MAX_DISCS,
+    ROBOT_RADIUS,
+    WORKSPACE_LOWER,
+    WORKSPACE_UPPER,
+    boundary_cloud,
+    generate_map,
+    make_map,
+    map_rng,
+    scenario_map,
+    with_robot_discs,
+)
+from lpjax.baselines.mpnet.planner import PlannerConfig, default_weights_path, load_weights, plan, plan_for_robot
+from lpjax.baselines.mpnet.reference import pad_path, path_velocity_reference
+from lpjax.baselines.mpnet.rrt_star import RRTStarConfig, lazy_states_contraction
+from lpjax.baselines.mpnet.train import main as train_main
+from lpjax.baselines.mpnet.train import train_autoencoder, train_planner
+
+
+def segment_hits_disc(a, b, center, radius) -> bool:
+    """Exact: does the open disc (center, radius) meet the closed segment [a, b]?"""
+    a, b, center = (np.asarray(v, np.float64) for v in (a, b, center))
+    if np.sum((a - center) ** 2) < radius**2 or np.sum((b - center) ** 2) < radius**2:
+        return True
+    d = b - a
+    qa = d @ d
+    if qa == 0:
+        return False
+    qb = 2 * d @ (a - center)
+    qc = (a - center) @ (a - center) - radius**2
+    disc = qb * qb - 4 * qa * qc
+    if disc <= 0:
+        return False
+    root = np.sqrt(disc)
+    t1, t2 = (-qb - root) / (2 * qa), (-qb + root) / (2 * qa)
+    return t1 < 1 and t2 > 0  # both ends are outside, so the chord lies inside [0, 1] or misses
+
+
+def path_collides(path, disc_map, robot_radius=ROBOT_RADIUS) -> bool:
+    for center, radius in zip(disc_map.centers[disc_map.mask], disc_map.radii[disc_map.mask]):
+        for a, b in zip(path[:-1], path[1:]):
+            if segment_hits_disc(a, b, center, radius + robot_radius):
+                return True
+    return bool(np.any(path < WORKSPACE_LOWER) or np.any(path > WORKSPACE_UPPER))
+
+
+def test_independent_check_agrees_on_known_cases():
+    assert segment_hits_disc([-1, 0.1], [1, 0.1], [0, 0], 0.35)
+    assert not segment_hits_disc([-1, 0.4], [1, 0.4], [0, 0], 0.35)
+    assert not segment_hits_disc([0.5, 0], [1, 0], [0, 0], 0.35)  # disc behind the segment
+    assert segment_hits_disc([0.3, 0], [1, 0], [0, 0], 0.35)  # starts inside
+
+
+@pytest.fixture(scope="module")
+def small_expert():
+    return expert_data(seed=3, maps=6, paths_per_map=2, config=RRTStarConfig(iterations=400))
+
+
+def test_maps_and_clouds_are_seeded_and_fixed_size():
+    first = generate_map(map_rng(5, 7))
+    again = generate_map(map_rng(5, 7))
+    np.testing.assert_array_equal(first.centers, again.centers)
+    cloud = boundary_cloud(first)
+    assert cloud.shape == (CLOUD_POINTS, 2) and first.centers.shape == (MAX_DISCS, 2)
+    # every cloud point lies on the boundary of one of the discs
+    real_centers, real_radii = first.centers[first.mask], first.radii[first.mask]
+    gaps = np.abs(np.linalg.norm(cloud[:, None] - real_centers[None], axis=-1) - real_radii[None])
+    assert np.all(gaps.min(axis=1) < 1e-9)
+    # the cloud does not depend on the order the discs are listed in
+    shuffled = make_map(real_centers[::-1], real_radii[::-1])
+    np.testing.assert_array_equal(boundary_cloud(shuffled), cloud)
+
+
+def test_rrt_star_expert_paths_are_collision_free(small_expert):
+    assert len(small_expert.paths) >= small_expert.attempted // 2, "RRT* solved fewer than half its problems"
+    for map_index, path in small_expert.paths:
+        assert not path_collides(path, small_expert.maps[map_index])
+        assert np.all(np.linalg.norm(np.diff(path, axis=0), axis=1) <= 0.5 + 1e-9)
+
+
+def test_short_training_lowers_both_losses(small_expert):
+    clouds = np.concatenate([small_expert.clouds, np.stack([boundary_cloud(generate_map(map_rng(4, i))) for i in range(34)])])
+    autoencoder, encoder_history = train_autoencoder(clouds, epochs=4, batch=20, learning_rate=1e-3, key=jax.random.key(0))
+    assert encoder_history[-1] < 0.8 * encoder_history[0]
+    latents = networks.encode(autoencoder["encoder"], jnp.asarray(small_expert.clouds, jnp.float32))
+    pairs = training_pairs(small_expert.paths)
+    _, planner_history = train_planner(latents, *pairs, epochs=3, batch=64, learning_rate=1e-3, key=jax.random.key(1))
+    assert planner_history[-1] < 0.8 * planner_history[0]
+
+
+def test_lazy_states_contraction_removes_only_redundant_states():
+    empty = make_map(np.zeros((0, 2)), 0.25)
+    straight = np.stack([np.linspace(0, 2, 9), np.zeros(9)], axis=1)
+    np.testing.assert_array_equal(lazy_states_contraction(straight, np.zeros((0, 2)), np.zeros(0)), straight[[0, -1]])
+    wall = make_map([[1.0, 0.0]], 0.25)
+    detour = np.array([[0.0, 0.0], [0.5, 0.5], [1.0, 0.6], [1.5, 0.5], [2.0, 0.0]])
+    contracted = lazy_states_contraction(detour, wall.centers[wall.mask], wall.radii[wall.mask] + ROBOT_RADIUS)
+    assert not path_collides(contracted, wall) and 2 < contracted.shape[0] < detour.shape[0]
+    assert empty.mask.sum() == 0
+
+
+@pytest.fixture(scope="module")
+def weights():
+    return load_weights()
+
+
+def test_committed_weights_are_small_npz_with_their_command():
+    path = default_weights_path()
+    assert path.stat().st_size < 2_000_000
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["command"].startswith("python -m lpjax.baselines.mpnet.train")
+    assert meta["planner_mse_per_epoch"][-1] < meta["planner_mse_per_epoch"][0]
+    with np.load(path, allow_pickle=False) as arrays:
+        assert all(np.all(np.isfinite(arrays[k])) for k in arrays.files)
+
+
+# Measured with these weights (see the module docs of lpjax.baselines.mpnet.evaluate): held-out
+# success HELD_OUT_MEASURED of 200; the bound below is for 20 seeded problems, well under it.
+HELD_OUT_PROBLEMS = 20
+HELD_OUT_MIN_SUCCESS = 12
+
+
+def test_planner_on_held_out_maps_returns_only_free_paths(weights):
+    disc_maps, problems = make_maps_and_problems(seed=1, maps=HELD_OUT_PROBLEMS, problems_per_map=1)
+    successes = 0
+    for i, problem in enumerate(problems):
+        disc_map = disc_maps[problem.map_index]
+        result = plan(weights, disc_map, problem.start, problem.goal, jax.random.key(i))
+        if result.success:
+            successes += 1
+            np.testing.assert_array_equal(result.path[0], problem.start)
+            np.testing.assert_array_equal(result.path[-1], problem.goal)
+            assert not path_collides(result.path, disc_map)
+        else:
+            assert result.path is None and result.reason
+    assert successes >= HELD_OUT_MIN_SUCCESS
+
+
+@pytest.mark.parametrize("name", ["doorway", "intersection"])
+def test_planner_on_scenarios_one_robot_other_static(weights, name):
+    static_map, starts, goals = scenario_map(name)
+    successes = 0
+    for trial in range(3):
+        result = plan_for_robot(weights, static_map, starts[0], goals[0], starts[1:], jax.random.key(trial))
+        if result.success:
+            successes += 1
+            assert not path_collides(result.path, with_robot_discs(static_map, starts[1:]))
+            # the other robot, a disc of radius 0.1 m, is kept at 0.2 m
+            assert not path_collides(result.path, make_map(starts[1:], ROBOT_RADIUS))
+        else:
+            assert result.path is None
+    assert successes >= SCENARIO_MIN_SUCCESS[name]
+
+
+SCENARIO_MIN_SUCCESS = {"doorway": 0, "intersection": 1}
+
+
+def test_failure_is_reported_not_hidden(weights):
+    ring_angles = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    ring = make_map(np.stack([np.cos(ring_angles), np.sin(ring_angles)], axis=1) * 0.6 + 1.0, 0.25)
+    result = plan(weights, ring, [1.0, 1.0], [3.0, 3.0], jax.random.key(0), PlannerConfig(replan_rounds=2))
+    assert not result.success and result.path is None and "replanning" in result.reason
+    inside = plan(weights, ring, [1.6, 1.0], [3.0, 3.0], jax.random.key(0))
+    assert not inside.success and "start" in inside.reason
+
+
+def test_path_reference_pure_pursuit():
+    states, mask = pad_path(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]), max_states=6)
+    reference = jax.jit(path_velocity_reference)
+    # on the first segment, far from the goal: full speed along the path
+    v = reference(jnp.array([0.5, 0.0]), states, mask, 1.0, 0.5, 0.3)
+    np.testing.assert_allclose(v, [1.0, 0.0], atol=1e-12)
+    # before the corner the carrot is on the second segment: lookahead 0.3 from (1.9, 0) -> (2, 0.2)
+    v = reference(jnp.array([1.9, 0.0]), states, mask, 1.0, 0.5, 0.3)
+    np.testing.assert_allclose(v, np.array([0.1, 0.2]) / np.hypot(0.1, 0.2), atol=1e-12)
+    # off the path, the reference points back to the carrot
+    v = reference(jnp.array([1.0, -0.4]), states, mask, 1.0, 0.5, 0.3)
+    np.testing.assert_allclose(v, np.array([0.3, 0.4]) / 0.5, atol=1e-12)
+    # tapering to zero at the goal, and a batch of robots vmaps
+    np.testing.assert_allclose(reference(jnp.array([2.0, 2.0]), states, mask, 1.0, 0.5, 0.3), [0.0, 0.0], atol=1e-12)
+    v = reference(jnp.array([2.0, 1.8]), states, mask, 1.0, 0.5, 0.3)
+    np.testing.assert_allclose(v, [0.0, 0.4], atol=1e-12)
+    batch = jax.vmap(path_velocity_reference, in_axes=(0, None, None, None, None, None))
+    assert batch(jnp.zeros((4, 2)), states, mask, 1.0, 0.5, 0.3).shape == (4, 2)
+    states3, mask3 = pad_path(np.array([[0.0, 0.0], [1.0, 0.0]]), 3, dimension=3, altitude=1.0)
+    np.testing.assert_allclose(reference(jnp.array([0.0, 0.0, 1.0]), states3, mask3, 1.0, 0.5, 0.3), [1.0, 0.0, 0.0], atol=1e-12)
+
+
+def test_train_rejects_bad_input(tmp_path, capsys):
+    out = tmp_path / "w.npz"
+    with pytest.raises(SystemExit) as exit_info:
+        train_main(["--maps", "0", "--out", str(out)])
+    assert exit_info.value.code != 0
+    assert "--maps" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        train_main(["--out", str(tmp_path / "w.pkl")])
+    assert not any(tmp_path.iterdir())
