@@ -129,8 +129,8 @@ def test_committed_weights_are_small_npz_with_their_command():
         assert all(np.all(np.isfinite(arrays[k])) for k in arrays.files)
 
 
-# Measured with these weights (see the module docs of lpjax.baselines.mpnet.evaluate): held-out
-# success HELD_OUT_MEASURED of 200; the bound below is for 20 seeded problems, well under it.
+# Measured with the committed weights: 178 of 200 held-out problems (seed 1) planned, 16 of the
+# first 20, which this test replays (seeded, deterministic); the bound is well under that.
 HELD_OUT_PROBLEMS = 20
 HELD_OUT_MIN_SUCCESS = 12
 
@@ -151,23 +151,26 @@ def test_planner_on_held_out_maps_returns_only_free_paths(weights):
     assert successes >= HELD_OUT_MIN_SUCCESS
 
 
+# Measured: doorway 39 of 40 (20 seeds x 2 robots), intersection 40 of 40; 3 seeds per robot here.
+SCENARIO_MIN_SUCCESS = {"doorway": 4, "intersection": 5}
+
+
 @pytest.mark.parametrize("name", ["doorway", "intersection"])
 def test_planner_on_scenarios_one_robot_other_static(weights, name):
     static_map, starts, goals = scenario_map(name)
     successes = 0
-    for trial in range(3):
-        result = plan_for_robot(weights, static_map, starts[0], goals[0], starts[1:], jax.random.key(trial))
-        if result.success:
-            successes += 1
-            assert not path_collides(result.path, with_robot_discs(static_map, starts[1:]))
-            # the other robot, a disc of radius 0.1 m, is kept at 0.2 m
-            assert not path_collides(result.path, make_map(starts[1:], ROBOT_RADIUS))
-        else:
-            assert result.path is None
+    for robot in range(2):
+        other = np.delete(starts, robot, axis=0)
+        for trial in range(3):
+            result = plan_for_robot(weights, static_map, starts[robot], goals[robot], other, jax.random.key(trial))
+            if result.success:
+                successes += 1
+                assert not path_collides(result.path, static_map)
+                # the other robot, a disc of radius 0.1 m, is kept at 0.2 m
+                assert not path_collides(result.path, make_map(other, ROBOT_RADIUS))
+            else:
+                assert result.path is None
     assert successes >= SCENARIO_MIN_SUCCESS[name]
-
-
-SCENARIO_MIN_SUCCESS = {"doorway": 0, "intersection": 1}
 
 
 def test_failure_is_reported_not_hidden(weights):

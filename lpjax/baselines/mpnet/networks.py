@@ -73,7 +73,8 @@ def mlp(layers: list[dict], x: Array, key: Array | None = None, dropout_layers: 
             break
         x = prelu(x, layer["a"])
         if key is not None and i < dropout_layers:
-            keep = jax.random.bernoulli(jax.random.fold_in(key, i), 1.0 - DROPOUT_RATE, x.shape)
+            # uniforms drawn in x's dtype, so that the samples do not depend on jax_enable_x64
+            keep = jax.random.uniform(jax.random.fold_in(key, i), x.shape, x.dtype) < 1.0 - DROPOUT_RATE
             x = jnp.where(keep, x / (1.0 - DROPOUT_RATE), 0.0)
     return x
 
