@@ -94,8 +94,11 @@ def test_rrt_star_expert_paths_are_collision_free(small_expert):
 
 
 def test_short_training_lowers_both_losses(small_expert):
-    clouds = np.concatenate([small_expert.clouds, np.stack([boundary_cloud(generate_map(map_rng(4, i))) for i in range(34)])])
-    autoencoder, encoder_history = train_autoencoder(clouds, epochs=4, batch=20, learning_rate=1e-3, key=jax.random.key(0))
+    more = np.stack([boundary_cloud(generate_map(map_rng(4, i))) for i in range(34)])
+    clouds = np.concatenate([small_expert.clouds, more])
+    autoencoder, encoder_history = train_autoencoder(
+        clouds, epochs=4, batch=20, learning_rate=1e-3, key=jax.random.key(0)
+    )
     assert encoder_history[-1] < 0.8 * encoder_history[0]
     latents = networks.encode(autoencoder["encoder"], jnp.asarray(small_expert.clouds, jnp.float32))
     pairs = training_pairs(small_expert.paths)
@@ -184,7 +187,7 @@ def test_failure_is_reported_not_hidden(weights):
 
 def test_path_reference_pure_pursuit():
     states, mask = pad_path(np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]]), max_states=6)
-    reference = jax.jit(path_velocity_reference)
+    reference = path_velocity_reference
     # on the first segment, far from the goal: full speed along the path
     v = reference(jnp.array([0.5, 0.0]), states, mask, 1.0, 0.5, 0.3)
     np.testing.assert_allclose(v, [1.0, 0.0], atol=1e-12)
@@ -198,10 +201,16 @@ def test_path_reference_pure_pursuit():
     np.testing.assert_allclose(reference(jnp.array([2.0, 2.0]), states, mask, 1.0, 0.5, 0.3), [0.0, 0.0], atol=1e-12)
     v = reference(jnp.array([2.0, 1.8]), states, mask, 1.0, 0.5, 0.3)
     np.testing.assert_allclose(v, [0.0, 0.4], atol=1e-12)
-    batch = jax.vmap(path_velocity_reference, in_axes=(0, None, None, None, None, None))
-    assert batch(jnp.zeros((4, 2)), states, mask, 1.0, 0.5, 0.3).shape == (4, 2)
+    batch = jax.jit(jax.vmap(path_velocity_reference, in_axes=(0, None, None, None, None, None)))
+    positions = jnp.array([[0.5, 0.0], [1.9, 0.0], [1.0, -0.4], [2.0, 1.8]])
+    np.testing.assert_allclose(
+        batch(positions, states, mask, 1.0, 0.5, 0.3),
+        [[1.0, 0.0], np.array([0.1, 0.2]) / np.hypot(0.1, 0.2), [0.6, 0.8], [0.0, 0.4]],
+        atol=1e-12,
+    )
     states3, mask3 = pad_path(np.array([[0.0, 0.0], [1.0, 0.0]]), 3, dimension=3, altitude=1.0)
-    np.testing.assert_allclose(reference(jnp.array([0.0, 0.0, 1.0]), states3, mask3, 1.0, 0.5, 0.3), [1.0, 0.0, 0.0], atol=1e-12)
+    v = reference(jnp.array([0.0, 0.0, 1.0]), states3, mask3, 1.0, 0.5, 0.3)
+    np.testing.assert_allclose(v, [1.0, 0.0, 0.0], atol=1e-12)
 
 
 def test_train_rejects_bad_input(tmp_path, capsys):

@@ -34,7 +34,9 @@ def segment_free(a: Array, b: Array, centers: Array, inflated: Array, mask: Arra
     return segment_clearance(a, b, centers, inflated, mask) >= 0
 
 
-def segments_clearance_np(starts: np.ndarray, ends: np.ndarray, centers: np.ndarray, inflated: np.ndarray) -> np.ndarray:
+def segments_clearance_np(
+    starts: np.ndarray, ends: np.ndarray, centers: np.ndarray, inflated: np.ndarray
+) -> np.ndarray:
     """NumPy float64: clearance (S,) of segments starts[s] -> ends[s] ((S, 2) each) to discs (D, 2)."""
     starts = np.asarray(starts, np.float64)[:, None, :]
     direction = np.asarray(ends, np.float64)[:, None, :] - starts

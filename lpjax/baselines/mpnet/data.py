@@ -72,7 +72,9 @@ def sample_free_point(rng: np.random.Generator, disc_map: DiscMap, margin: float
     raise RuntimeError("sample_free_point: no free point found in 10000 draws")
 
 
-def sample_problems(rng: np.random.Generator, disc_map: DiscMap, count: int, map_index: int, margin: float = EXPERT_MARGIN) -> list[Problem]:
+def sample_problems(
+    rng: np.random.Generator, disc_map: DiscMap, count: int, map_index: int, margin: float = EXPERT_MARGIN
+) -> list[Problem]:
     """``count`` start/goal pairs in free space at least ``MIN_START_GOAL_DISTANCE`` apart."""
     problems = []
     while len(problems) < count:
@@ -94,7 +96,15 @@ def make_maps_and_problems(seed: int, maps: int, problems_per_map: int, first_ma
     return disc_maps, problems
 
 
-def solve_with_rrt_star(seed: int, disc_maps: list, problems: list, config: RRTStarConfig, margin: float = EXPERT_MARGIN, batch: int = 128, progress=None) -> list:
+def solve_with_rrt_star(
+    seed: int,
+    disc_maps: list,
+    problems: list,
+    config: RRTStarConfig,
+    margin: float = EXPERT_MARGIN,
+    batch: int = 128,
+    progress=None,
+) -> list:
     """RRT* paths (start -> goal, (n, 2), raw tree paths) or None, one per problem."""
     solve = batched_rrt_star(config)
     base = jax.random.key(seed)
@@ -121,7 +131,9 @@ def solve_with_rrt_star(seed: int, disc_maps: list, problems: list, config: RRTS
     return out
 
 
-def expert_path(raw: np.ndarray, disc_map: DiscMap, margin: float = EXPERT_MARGIN, max_segment: float = 0.5) -> np.ndarray | None:
+def expert_path(
+    raw: np.ndarray, disc_map: DiscMap, margin: float = EXPERT_MARGIN, max_segment: float = 0.5
+) -> np.ndarray | None:
     """Contract and resample a raw RRT* path; None if any segment is not free (float64 re-check)."""
     centers = disc_map.centers[disc_map.mask]
     radii = inflated_radii(disc_map, margin)[disc_map.mask]
@@ -130,7 +142,15 @@ def expert_path(raw: np.ndarray, disc_map: DiscMap, margin: float = EXPERT_MARGI
     return resample(lazy_states_contraction(raw, centers, radii), max_segment)
 
 
-def expert_data(seed: int, maps: int, paths_per_map: int, config: RRTStarConfig, margin: float = EXPERT_MARGIN, max_segment: float = 0.5, progress=None) -> ExpertData:
+def expert_data(
+    seed: int,
+    maps: int,
+    paths_per_map: int,
+    config: RRTStarConfig,
+    margin: float = EXPERT_MARGIN,
+    max_segment: float = 0.5,
+    progress=None,
+) -> ExpertData:
     """Generate maps, problems and expert paths (problems whose RRT* fails are dropped)."""
     disc_maps, problems = make_maps_and_problems(seed, maps, paths_per_map)
     raw_paths = solve_with_rrt_star(seed, disc_maps, problems, config, margin, progress=progress)

@@ -37,7 +37,8 @@ def held_out(weights, seed: int, problems: int, config: PlannerConfig, rrt_itera
     for i, (case, expert) in enumerate(zip(cases, rrt)):
         disc_map = disc_maps[case.map_index]
         radii = inflated_radii(disc_map)[disc_map.mask]
-        blocked = segments_clearance_np(case.start[None], case.goal[None], disc_map.centers[disc_map.mask], radii)[0] < 0
+        centers = disc_map.centers[disc_map.mask]
+        blocked = segments_clearance_np(case.start[None], case.goal[None], centers, radii)[0] < 0
         result = plan(weights, disc_map, case.start, case.goal, jax.random.key(i), config)
         rows.append((result.success, expert is not None, bool(blocked), result.rounds))
     seconds = time.perf_counter() - began
@@ -60,18 +61,22 @@ def scenario_rates(weights, name: str, trials: int, config: PlannerConfig) -> di
     out = {}
     for robot in range(starts.shape[0]):
         others = np.delete(starts, robot, axis=0)
-        results = [plan_for_robot(weights, static_map, starts[robot], goals[robot], others, jax.random.key(1000 * robot + t), config) for t in range(trials)]
+        keys = [jax.random.key(1000 * robot + t) for t in range(trials)]
+        results = [plan_for_robot(weights, static_map, starts[robot], goals[robot], others, k, config) for k in keys]
         disc_map = with_robot_discs(static_map, others)
         for r in results:  # re-check every returned path
             if r.success:
-                clearance = segments_clearance_np(r.path[:-1], r.path[1:], disc_map.centers[disc_map.mask], inflated_radii(disc_map)[disc_map.mask])
+                radii = inflated_radii(disc_map)[disc_map.mask]
+                clearance = segments_clearance_np(r.path[:-1], r.path[1:], disc_map.centers[disc_map.mask], radii)
                 assert clearance.min() >= 0, "a returned path collides"
         out[f"robot{robot}"] = {"trials": trials, "success": sum(r.success for r in results)}
     return out
 
 
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m lpjax.baselines.mpnet.evaluate", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m lpjax.baselines.mpnet.evaluate", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("--problems", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--scenario-trials", type=int, default=50)

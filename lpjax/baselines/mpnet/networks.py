@@ -108,7 +108,9 @@ def planner_step(planner: list[dict], latent: Array, current: Array, target: Arr
     return denormalise(mlp(planner, x, key, dropout_layers=len(PLANNER_SIZES) - 3))
 
 
-def planner_loss(planner: list[dict], latent: Array, current: Array, target: Array, following: Array, key: Array) -> Array:
+def planner_loss(
+    planner: list[dict], latent: Array, current: Array, target: Array, following: Array, key: Array
+) -> Array:
     """MSE (in normalised coordinates) of the predicted next state over a batch (B, ...)."""
     keys = jax.random.split(key, latent.shape[0])
     predicted = jax.vmap(planner_step, in_axes=(None, 0, 0, 0, 0))(planner, latent, current, target, keys)
@@ -117,7 +119,9 @@ def planner_loss(planner: list[dict], latent: Array, current: Array, target: Arr
 
 def to_arrays(prefix: str, layers: list[dict]) -> dict[str, np.ndarray]:
     """Flatten layers to {'prefix.0.w': array, ...} for ``np.savez``."""
-    return {f"{prefix}.{i}.{name}": np.asarray(value) for i, layer in enumerate(layers) for name, value in layer.items()}
+    return {
+        f"{prefix}.{i}.{name}": np.asarray(value) for i, layer in enumerate(layers) for name, value in layer.items()
+    }
 
 
 def from_arrays(prefix: str, arrays) -> list[dict]:

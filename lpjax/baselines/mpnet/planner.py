@@ -62,7 +62,9 @@ def load_weights(path: str | Path | None = None) -> MPNetWeights:
     """Weights saved by :mod:`lpjax.baselines.mpnet.train` (``np.load`` without pickle)."""
     path = default_weights_path() if path is None else Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"weights: {str(path)!r} does not exist (train with python -m lpjax.baselines.mpnet.train)")
+        raise FileNotFoundError(
+            f"weights: {str(path)!r} does not exist (train with python -m lpjax.baselines.mpnet.train)"
+        )
     with np.load(path, allow_pickle=False) as arrays:
         return MPNetWeights(networks.from_arrays("encoder", arrays), networks.from_arrays("planner", arrays))
 
@@ -89,7 +91,17 @@ class PlanResult(NamedTuple):
     clearance: float
 
 
-def grow(planner: list, latent: Array, start: Array, goal: Array, centers: Array, inflated: Array, mask: Array, key: Array, steps: int):
+def grow(
+    planner: list,
+    latent: Array,
+    start: Array,
+    goal: Array,
+    centers: Array,
+    inflated: Array,
+    mask: Array,
+    key: Array,
+    steps: int,
+):
     """Bidirectional growth (JAX, fixed size). Returns (trees (2, steps + 1, 2), lengths (2,), joined).
 
     trees[0] grows from ``start``, trees[1] from ``goal``; only the first lengths[i] rows are real.
@@ -106,8 +118,8 @@ def grow(planner: list, latent: Array, start: Array, goal: Array, centers: Array
         turn = k % 2
         end_grow = trees[turn, lengths[turn] - 1]
         end_other = trees[1 - turn, lengths[1 - turn] - 1]
-        new = jnp.clip(networks.planner_step(planner, latent, end_grow, end_other, jax.random.fold_in(key, k)), lower, upper)
-        new = new.astype(dtype)
+        new = networks.planner_step(planner, latent, end_grow, end_other, jax.random.fold_in(key, k))
+        new = jnp.clip(new, lower, upper).astype(dtype)
         active = ~joined
         trees = trees.at[turn, lengths[turn]].set(jnp.where(active, new, trees[turn, lengths[turn]]))
         lengths = lengths.at[turn].add(active.astype(jnp.int32))
@@ -124,17 +136,31 @@ def _encode(encoder, cloud):
 
 
 def _grow_batch(steps: int):
-    return jax.jit(jax.vmap(lambda p, z, s, g, c, r, m, k: grow(p, z, s, g, c, r, m, k, steps), in_axes=(None, None, 0, 0, None, None, None, 0)))
+    def one(p, z, s, g, c, r, m, k):
+        return grow(p, z, s, g, c, r, m, k, steps)
+
+    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, None, None, None, 0)))
 
 
 _GROWERS: dict = {}
 
 
-def _grow_segments(weights: MPNetWeights, latent, starts: np.ndarray, goals: np.ndarray, disc_map: DiscMap, inflated: np.ndarray, key, steps: int) -> list[tuple[np.ndarray, bool]]:
+def _grow_segments(
+    weights: MPNetWeights,
+    latent,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    disc_map: DiscMap,
+    inflated: np.ndarray,
+    key,
+    steps: int,
+) -> list[tuple[np.ndarray, bool]]:
     """Grow between each starts[i] -> goals[i]; returns (states (n, 2) from start to goal, joined)."""
     if steps not in _GROWERS:
         _GROWERS[steps] = _grow_batch(steps)
     grower = _GROWERS[steps]
+    centers = disc_map.centers.astype(np.float32)
+    radii = inflated.astype(np.float32)
     out = []
     for first in range(0, starts.shape[0], _SEGMENT_BATCH):
         s = starts[first : first + _SEGMENT_BATCH]
@@ -145,7 +171,7 @@ def _grow_segments(weights: MPNetWeights, latent, starts: np.ndarray, goals: np.
         g = np.concatenate([g, np.repeat(g[-1:], pad, 0)]).astype(np.float32)
         keys = jax.random.split(jax.random.fold_in(key, first), _SEGMENT_BATCH)
         trees, lengths, joined = jax.device_get(
-            grower(weights.planner, latent, s, g, disc_map.centers.astype(np.float32), inflated.astype(np.float32), disc_map.mask, keys)
+            grower(weights.planner, latent, s, g, centers, radii, disc_map.mask, keys)
         )
         for i in range(real):
             forward = trees[i, 0, : lengths[i, 0]]
@@ -160,7 +186,9 @@ def _in_workspace(points: np.ndarray) -> np.ndarray:
     return np.all((points >= WORKSPACE_LOWER) & (points <= WORKSPACE_UPPER), axis=-1)
 
 
-def plan(weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, config: PlannerConfig = PlannerConfig()) -> PlanResult:
+def plan(
+    weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, config: PlannerConfig = PlannerConfig()
+) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` ((2,) [m]) among the discs of ``disc_map``."""
     start = np.asarray(start, np.float64).reshape(2)
     goal = np.asarray(goal, np.float64).reshape(2)
@@ -176,7 +204,9 @@ def plan(weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, conf
             return PlanResult(None, False, f"{name} in collision or outside the workspace", 0, 0, float("nan"))
     latent = _encode(weights.encoder, jnp.asarray(boundary_cloud(disc_map), jnp.float32))
     growths = 0
-    (path, _), = _grow_segments(weights, latent, start[None], goal[None], disc_map, inflated, jax.random.fold_in(key, 0), config.growth_steps)
+    ((path, _),) = _grow_segments(
+        weights, latent, start[None], goal[None], disc_map, inflated, jax.random.fold_in(key, 0), config.growth_steps
+    )
     growths += 1
     for round_index in range(config.replan_rounds + 1):
         path = lazy_states_contraction(path, centers, real_inflated)
@@ -191,7 +221,10 @@ def plan(weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, conf
         path = path[keep]
         clearance = path_clearance_np(path, centers, real_inflated)
         bad = np.flatnonzero(clearance < 0)
-        grown = _grow_segments(weights, latent, path[bad], path[bad + 1], disc_map, inflated, jax.random.fold_in(key, round_index + 1), config.growth_steps)
+        key_round = jax.random.fold_in(key, round_index + 1)
+        grown = _grow_segments(
+            weights, latent, path[bad], path[bad + 1], disc_map, inflated, key_round, config.growth_steps
+        )
         growths += len(bad)
         pieces, previous = [path[:1]], 0
         for segment, (states, _) in zip(bad, grown):
@@ -200,10 +233,20 @@ def plan(weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, conf
             previous = segment
         pieces.append(path[previous + 1 :])
         path = np.concatenate(pieces)
-    return PlanResult(None, False, f"no collision-free path after {config.replan_rounds} replanning rounds", config.replan_rounds, growths, float("nan"))
+    reason = f"no collision-free path after {config.replan_rounds} replanning rounds"
+    return PlanResult(None, False, reason, config.replan_rounds, growths, float("nan"))
 
 
-def plan_for_robot(weights: MPNetWeights, static_map: DiscMap, start, goal, other_robots, key: Array, config: PlannerConfig = PlannerConfig(), robot_radius: float = 0.1) -> PlanResult:
+def plan_for_robot(
+    weights: MPNetWeights,
+    static_map: DiscMap,
+    start,
+    goal,
+    other_robots,
+    key: Array,
+    config: PlannerConfig = PlannerConfig(),
+    robot_radius: float = 0.1,
+) -> PlanResult:
     """One robot's plan in a scenario: the other robots are static discs of ``robot_radius`` at
     their current positions ``other_robots`` (k, 2) [m] (so they block within 2 x 0.1 m)."""
     return plan(weights, with_robot_discs(static_map, other_robots, robot_radius), start, goal, key, config)

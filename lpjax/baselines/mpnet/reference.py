@@ -22,7 +22,9 @@ from jax import Array
 from lpjax.geometry import safe_norm
 
 
-def pad_path(path: np.ndarray, max_states: int, dimension: int = 2, altitude: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def pad_path(
+    path: np.ndarray, max_states: int, dimension: int = 2, altitude: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """(states (max_states, dimension), mask (max_states,)): ``path`` (n, 2) padded with its last
     state; with ``dimension`` 3 a constant ``altitude`` is added as z."""
     path = np.asarray(path, np.float64)
@@ -39,7 +41,9 @@ def pad_path(path: np.ndarray, max_states: int, dimension: int = 2, altitude: fl
     return states, mask
 
 
-def path_velocity_reference(position: Array, states: Array, mask: Array, preferred_speed: Array, taper_distance: Array, lookahead: Array) -> Array:
+def path_velocity_reference(
+    position: Array, states: Array, mask: Array, preferred_speed: Array, taper_distance: Array, lookahead: Array
+) -> Array:
     """Velocity reference (d,) [m/s] for a robot at ``position`` (d,) following ``states`` (P, d)
     with ``mask`` (P,) (the first states real, at least one). Units: metres, m/s."""
     states = jnp.asarray(states)
@@ -61,7 +65,9 @@ def path_velocity_reference(position: Array, states: Array, mask: Array, preferr
     # the segment holding the carrot: the last real segment whose start is at or before it
     holds = segment_real & (start_of <= carrot_arc)
     carrot_segment = jnp.max(jnp.where(holds, jnp.arange(length.shape[0]), 0))
-    along = jnp.clip((carrot_arc - start_of[carrot_segment]) / jnp.where(length[carrot_segment] > 0, length[carrot_segment], 1.0), 0.0, 1.0)
+    carrot_length = length[carrot_segment]
+    along = (carrot_arc - start_of[carrot_segment]) / jnp.where(carrot_length > 0, carrot_length, 1.0)
+    along = jnp.clip(along, 0.0, 1.0)
     last = states[jnp.sum(mask) - 1]
     carrot = jnp.where(jnp.any(segment_real), a[carrot_segment] + along * direction[carrot_segment], last)
     offset = carrot - position

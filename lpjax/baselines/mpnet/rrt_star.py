@@ -47,7 +47,9 @@ class RRTStarTree(NamedTuple):
     path_cost: Array
 
 
-def rrt_star(key: Array, start: Array, goal: Array, centers: Array, inflated: Array, mask: Array, config: RRTStarConfig) -> RRTStarTree:
+def rrt_star(
+    key: Array, start: Array, goal: Array, centers: Array, inflated: Array, mask: Array, config: RRTStarConfig
+) -> RRTStarTree:
     """One RRT* tree from ``start`` (2,) toward ``goal`` (2,) among discs (D, 2) / (D,) / (D,)."""
     size = config.iterations + 1
     dtype = start.dtype

@@ -33,7 +33,9 @@ from lpjax.baselines.mpnet.rrt_star import RRTStarConfig
 ENCODER_MAP_OFFSET = 1_000_000  # extra encoder maps are maps 1e6.. of the same seed (disjoint)
 
 
-def train_autoencoder(clouds: np.ndarray, epochs: int, batch: int, learning_rate: float, key) -> tuple[dict, list[float]]:
+def train_autoencoder(
+    clouds: np.ndarray, epochs: int, batch: int, learning_rate: float, key
+) -> tuple[dict, list[float]]:
     """Adam on :func:`networks.autoencoder_loss`; returns params and the mean MSE per epoch
     (the first entry is the MSE before training)."""
     key_init, key_order = jax.random.split(key)
@@ -48,7 +50,7 @@ def train_autoencoder(clouds: np.ndarray, epochs: int, batch: int, learning_rate
         return optax.apply_updates(params, updates), state, mse
 
     data = jnp.asarray(clouds, jnp.float32)
-    history = [float(jax.jit(networks.autoencoder_loss)(params, data)[1])]
+    history = [float(networks.autoencoder_loss(params, data)[1])]
     batches = max(1, data.shape[0] // batch)
     for epoch in range(epochs):
         order = jax.random.permutation(jax.random.fold_in(key_order, epoch), data.shape[0])
@@ -60,7 +62,9 @@ def train_autoencoder(clouds: np.ndarray, epochs: int, batch: int, learning_rate
     return params, history
 
 
-def train_planner(latents, index, current, target, following, epochs: int, batch: int, learning_rate: float, key) -> tuple[list, list[float]]:
+def train_planner(
+    latents, index, current, target, following, epochs: int, batch: int, learning_rate: float, key
+) -> tuple[list, list[float]]:
     """Adam on :func:`networks.planner_loss` (dropout on); mean MSE per epoch, first = before."""
     key_init, key_order, key_dropout = jax.random.split(key, 3)
     params = networks.init_planner(key_init)
@@ -82,7 +86,7 @@ def train_planner(latents, index, current, target, following, epochs: int, batch
     count = arrays[0].shape[0]
     batches = max(1, count // batch)
     probe = jnp.arange(min(count, 4096))
-    history = [float(jax.jit(loss_of)(params, probe, key_dropout))]
+    history = [float(loss_of(params, probe, key_dropout))]
     for epoch in range(epochs):
         order = jax.random.permutation(jax.random.fold_in(key_order, epoch), count)
         total = 0.0
@@ -138,17 +142,23 @@ def main(argv=None) -> int:
     rrt = RRTStarConfig(iterations=args.iterations)
     data = expert_data(args.seed, args.maps, args.paths, rrt, progress=lambda d, n: log(f"RRT* {d}/{n}"))
     log(f"expert paths: {len(data.paths)} of {data.attempted} problems")
-    extra = np.stack(
-        [boundary_cloud(generate_map(map_rng(args.seed, ENCODER_MAP_OFFSET + i)), CLOUD_POINTS) for i in range(args.encoder_maps)]
-    ) if args.encoder_maps else np.zeros((0, CLOUD_POINTS, 2))
+    extra = [
+        boundary_cloud(generate_map(map_rng(args.seed, ENCODER_MAP_OFFSET + i)), CLOUD_POINTS)
+        for i in range(args.encoder_maps)
+    ]
+    extra = np.stack(extra) if extra else np.zeros((0, CLOUD_POINTS, 2))
     clouds = np.concatenate([data.clouds, extra])
     key = jax.random.key(args.seed)
-    autoencoder, encoder_history = train_autoencoder(clouds, args.encoder_epochs, 100, args.learning_rate, jax.random.fold_in(key, 1))
+    autoencoder, encoder_history = train_autoencoder(
+        clouds, args.encoder_epochs, 100, args.learning_rate, jax.random.fold_in(key, 1)
+    )
     log(f"autoencoder MSE {encoder_history[0]:.5f} -> {encoder_history[-1]:.5f}")
     latents = networks.encode(autoencoder["encoder"], jnp.asarray(data.clouds, jnp.float32))
     pairs = training_pairs(data.paths)
     log(f"planner pairs: {pairs[0].shape[0]}")
-    planner, planner_history = train_planner(latents, *pairs, args.epochs, 256, args.learning_rate, jax.random.fold_in(key, 2))
+    planner, planner_history = train_planner(
+        latents, *pairs, args.epochs, 256, args.learning_rate, jax.random.fold_in(key, 2)
+    )
     log(f"planner MSE {planner_history[0]:.5f} -> {planner_history[-1]:.5f}")
 
     arrays = networks.to_arrays("encoder", autoencoder["encoder"]) | networks.to_arrays("planner", planner)
