@@ -88,6 +88,11 @@ def barrier_analytic(
     ``d2``: the :func:`squared_distances` of ``query``, when the caller already has them.
     """
     point, d2 = nearest_point(query, cloud, d2)
+    return barrier_from_nearest(query, point, d2, delta, hessian)
+
+
+def barrier_from_nearest(query: Array, point: Array, d2: Array, delta: Array, hessian: str = "point") -> BarrierInfo:
+    """:func:`barrier_analytic` from a nearest point (3,) already found and its squared distance d2 ()."""
     dtype = query.dtype
     offset = query - point
     if hessian == "point":

@@ -99,6 +99,8 @@ def validate(cfg: DictConfig) -> None:
              cfg.fidelity.derivatives, "one of ['analytic', 'quadratic_fit']")
     _require(cfg.fidelity.hessian in ("point", "plane"), "fidelity.hessian", cfg.fidelity.hessian,
              "one of ['point', 'plane']")
+    _require(cfg.sim.get("nearest", "matmul") in ("direct", "matmul"), "sim.nearest", cfg.sim.get("nearest"),
+             "one of ['direct', 'matmul']")
     dtype_of(cfg)
     record = OmegaConf.to_container(cfg.record) if OmegaConf.is_list(cfg.record) else cfg.record
     _require(isinstance(record, list) and all(isinstance(r, int) and 0 <= r <= cfg.mc.runs for r in record),
@@ -138,6 +140,7 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         liveness_approaching_only=bool(cfg.fidelity.liveness_approaching_only),
         normalize_y=bool(cfg.fidelity.normalize_desired_y),
         record=record,
+        nearest=str(cfg.sim.get("nearest", "matmul")),
     )
 
 

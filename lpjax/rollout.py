@@ -28,6 +28,7 @@ from jax import Array
 
 from lpjax import barrier as barrier_lib
 from lpjax import metrics as metrics_lib
+from lpjax import nearest as nearest_lib
 from lpjax.cloud import PointCloud
 from lpjax.liveness import deadlock_flag, project_to_liveness_set, speed_scale
 from lpjax.nominal import NominalGains, goal_velocity_reference, nominal_force
@@ -56,6 +57,7 @@ class SimConfig:
     liveness_approaching_only: bool = True
     normalize_y: bool = True
     record: bool = False
+    nearest: str = "matmul"
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -64,6 +66,8 @@ class SimConfig:
             raise ValueError(f"cbf.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
         if self.hessian not in barrier_lib.HESSIANS:
             raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
+        if self.nearest not in nearest_lib.SEARCHES:
+            raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
 
 
 class SimParams(NamedTuple):
@@ -126,7 +130,7 @@ class StepRecord(NamedTuple):
 def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array) -> PointCloud:
     """Robot ``robot``'s cloud: the static points, then each other present robot's sampled sphere."""
     num_robots = positions.shape[0]
-    sphere = positions[:, None, :] + robot_radius * scenario.robot_sphere_unit[None]
+    sphere = positions[:, None, :] + nearest_lib.scaled_offsets(robot_radius, scenario.robot_sphere_unit)[None]
     others = present & (jnp.arange(num_robots) != robot)
     points_per_robot = scenario.robot_sphere_unit.shape[0]
     robot_mask = jnp.repeat(others, points_per_robot, total_repeat_length=num_robots * points_per_robot)
@@ -134,6 +138,27 @@ def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Sc
         jnp.concatenate([scenario.static_cloud.points, sphere.reshape(-1, 3)], axis=0),
         jnp.concatenate([scenario.static_cloud.mask, robot_mask], axis=0),
     )
+
+
+def perceived_nearest(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array,
+                      search: str = "matmul") -> tuple[Array, Array, Array]:
+    """Nearest point (3,) of robot ``robot``'s :func:`perceived_cloud`, its squared distance, and the
+    squared distance to the nearest static point -- bit-identical to searching the built cloud.
+
+    ``search`` (static, :data:`lpjax.nearest.SEARCHES`): ``"matmul"`` screens the shared static
+    table and robot-sphere pattern with one matrix product per batch (:mod:`lpjax.nearest`).
+    """
+    query = positions[robot]
+    static = nearest_lib.nearest_in_cloud(query, scenario.static_cloud.points, scenario.static_cloud.mask, search)
+    others = present & (jnp.arange(positions.shape[0]) != robot)
+    robots = nearest_lib.nearest_on_spheres(query, scenario.robot_sphere_unit, positions, robot_radius, others, search)
+    # the cloud lists the static points first: a tie goes to the static point
+    use_robot = robots.squared_distance < static.squared_distance
+    point = jnp.where(use_robot, robots.point, static.point)
+    empty = ~(jnp.any(scenario.static_cloud.mask) | jnp.any(others))
+    point = jnp.where(empty, query, point)
+    d2 = jnp.where(use_robot, robots.squared_distance, static.squared_distance)
+    return point, d2, static.squared_distance
 
 
 def robot_command(
@@ -147,15 +172,26 @@ def robot_command(
 ):
     """Thrust, moment and diagnostics of robot ``robot`` given what it sees in ``states``."""
     state = jax.tree.map(lambda x: x[robot], states)
-    cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
-    # one distance pass serves the barrier and the static clearance (static points come first)
-    d2 = barrier_lib.squared_distances(state.position, cloud)
     if config.derivatives == "analytic":
-        barrier = barrier_lib.barrier_analytic(state.position, cloud, params.delta, config.hessian, d2)
+        if config.nearest == "direct":
+            cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
+            # one distance pass serves the barrier and the static clearance (static points come first)
+            d2 = barrier_lib.squared_distances(state.position, cloud)
+            point, nearest_d2 = barrier_lib.nearest_point(state.position, cloud, d2)
+            static_d2 = jnp.min(d2[: scenario.static_cloud.points.shape[0]])
+        else:  # the same nearest point, searched in the shared tables without building the cloud
+            point, nearest_d2, static_d2 = perceived_nearest(robot, states.position, present, scenario,
+                                                             params.robot_radius, config.nearest)
+        # XLA contracts a * b + c into FMAs differently depending on what it fuses; the barrier keeps
+        # the code after the search the same whichever search ran, so results stay bit-identical
+        point, nearest_d2, static_d2 = jax.lax.optimization_barrier((point, nearest_d2, static_d2))
+        barrier = barrier_lib.barrier_from_nearest(state.position, point, nearest_d2, params.delta, config.hessian)
+        static_clearance = jnp.sqrt(static_d2)
     else:
+        cloud = perceived_cloud(robot, states.position, present, scenario, params.robot_radius)
+        d2 = barrier_lib.squared_distances(state.position, cloud)
         barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta, d2)
-    num_static = scenario.static_cloud.points.shape[0]
-    static_clearance = jnp.sqrt(jnp.min(d2[:num_static]))
+        static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
     plant = params.plant
     reference_velocity = goal_velocity_reference(

@@ -1,0 +1,170 @@
+"""``python -m lpjax.bench [WORKLOAD ...] [--runs N] [--chunk N] [--devices N] [overrides ...]``.
+
+Named workloads, each run the way a sweep runs it: the config composed by lpjax's own
+composition (:func:`lpjax.sweep.compose_points`), the runs' seeds and parameters built as the
+sweep builds them, and the chunks streamed through :func:`lpjax.batching.iterate_chunks` on the
+devices :func:`lpjax.runtime.configure` set up. A workload is a list of Hydra overrides
+(:data:`WORKLOADS`); extra ``key=value`` arguments are added to every workload (e.g.
+``sim.nearest=direct`` for the straightforward search).
+
+Prints one table row per workload and, as the last line, one JSON object (a list when several
+workloads ran) with: workload, overrides, runs, steps, robots, chunk, devices, wall_s (compile
+included), compile_s (tracing, lowering and XLA compilation, from JAX's own timers; near zero on
+a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
+resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
+compile_cache.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import time
+
+#: Workloads: name -> Hydra overrides. Adding one is one line.
+WORKLOADS: dict[str, list[str]] = {
+    "doorway": ["scenario=doorway", "controller=livepoint", "fidelity=paper"],
+    "doorway-reference": ["scenario=doorway", "controller=livepoint", "fidelity=reference"],
+    "intersection": ["scenario=intersection", "controller=livepoint", "fidelity=paper"],
+    "forest": ["scenario=forest", "controller=livepoint", "fidelity=paper"],
+}
+
+_COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/jaxpr_trace_duration")
+_compile_seconds = [0.0]
+
+
+def _on_duration(event: str, duration: float, **_) -> None:
+    if event in _COMPILE_EVENTS:
+        _compile_seconds[0] += duration
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process [MiB] (``ru_maxrss`` is KiB on Linux)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, extra: list[str]) -> dict | None:
+    """Run one workload; returns its figures, or None (with a message) when its config does not compose."""
+    import jax
+    import jaxlib
+    import numpy as np
+
+    from lpjax import batching, sweep
+    from lpjax.config import ConfigError, scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.metrics import STATUS_NAMES
+    from lpjax.scenario import run_seed
+
+    overrides = WORKLOADS[name] + list(extra) + [f"mc.runs={runs - 1}"] + ([f"mc.chunk={chunk}"] if chunk else [])
+    try:
+        (cfg, _), = sweep.compose_points([sweep.GridPoint(overrides, {})])
+    except ConfigError as error:
+        print(f"lpjax.bench: skipping {name}: its config does not compose here ({error})", file=sys.stderr)
+        return None
+    # the sweep's own set-up of one grid point (lpjax.sweep.run_group): nominal run 0, then perturbed runs
+    scenario = scenario_from_config(cfg)
+    config = sim_config_from_config(cfg)
+    params = batching.stack_params([sim_params_from_config(cfg)], [runs])
+    seeds = np.array([run_seed(cfg.mc.seed, i) for i in range(runs)], np.uint32)
+    noises = np.full(runs, float(cfg.mc.init_noise))
+    nominal = np.arange(runs) == 0
+    mesh = batching.run_mesh(devices)
+    width = 1 if mesh is None else mesh.size
+    counts = np.zeros(len(STATUS_NAMES), np.int64)  # only this is kept per chunk: memory does not grow with runs
+    compile_before = _compile_seconds[0]
+    started = time.perf_counter()
+    for _, _, (metrics, _) in batching.iterate_chunks(seeds, noises, nominal, params, scenario, config,
+                                                      int(cfg.mc.chunk), devices=devices):
+        counts += np.bincount(metrics.status, minlength=len(STATUS_NAMES))
+    wall = time.perf_counter() - started
+    compile_s = _compile_seconds[0] - compile_before
+    device = jax.devices()[0]
+    robot_steps = runs * config.steps * config.num_robots
+    return {
+        "workload": name,
+        "overrides": overrides,
+        "runs": runs,
+        "steps": config.steps,
+        "substeps": config.substeps,
+        "robots": config.num_robots,
+        "chunk": -(-min(int(cfg.mc.chunk), runs) // width) * width,
+        "devices": width,
+        "nearest": config.nearest,
+        "wall_s": round(wall, 3),
+        "compile_s": round(compile_s, 3),
+        "run_s": round(wall - compile_s, 3),
+        "runs_per_s": round(runs / wall, 2),
+        "robot_steps_per_s": round(robot_steps / wall, 1),
+        "peak_rss_mb": round(peak_rss_mb(), 1),
+        "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, counts) if c},
+        "device": str(device),
+        "device_kind": device.device_kind,
+        "platform": device.platform,
+        "num_devices": jax.device_count(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": jaxlib.__version__,
+        "compile_cache": jax.config.jax_compilation_cache_dir,
+    }
+
+
+def format_table(rows: list[dict]) -> str:
+    columns = ("workload", "runs", "chunk", "devices", "wall_s", "compile_s", "runs_per_s", "robot_steps_per_s",
+               "peak_rss_mb", "device")
+    cells = [[str(r[c]) for c in columns] for r in rows]
+    widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
+    lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
+    lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m lpjax.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("items", nargs="*", metavar="WORKLOAD|key=value",
+                        help=f"workloads ({', '.join(WORKLOADS)}; default doorway) and extra Hydra overrides")
+    parser.add_argument("--runs", type=int, default=1024, help="runs per workload (the first is the nominal run)")
+    parser.add_argument("--chunk", type=int, default=None, help="runs per compiled batch (default: mc.chunk)")
+    parser.add_argument("--devices", type=int, default=None,
+                        help="devices to shard each chunk over (CPU: cores exposed as devices); default mc.devices, 0 = all")
+    parser.add_argument("--compile-cache", default=None,
+                        help="persistent compilation cache directory; 'off' disables (default: mc.compile_cache)")
+    args = parser.parse_args(argv)
+    names = [i for i in args.items if "=" not in i] or ["doorway"]
+    extra = [i for i in args.items if "=" in i]
+    unknown = [n for n in names if n not in WORKLOADS]
+    if unknown or args.runs < 1 or (args.chunk is not None and args.chunk < 1) or (args.devices is not None and args.devices < 0):
+        bad = (f"workload={unknown[0]!r}: must be one of {list(WORKLOADS)}" if unknown else
+               f"--runs={args.runs}: must be >= 1" if args.runs < 1 else
+               f"--chunk={args.chunk}: must be >= 1" if args.chunk is not None and args.chunk < 1 else
+               f"--devices={args.devices}: must be >= 0 (0 = all)")
+        print(f"lpjax.bench: error: {bad}", file=sys.stderr)
+        return 2
+
+    from lpjax import runtime
+
+    # devices and the compile cache must be set before JAX starts: take them from the first
+    # workload's composed config, then let the command line win
+    setup = runtime.configure_from_overrides(WORKLOADS[names[0]] + extra)
+    devices = args.devices if args.devices is not None else (setup.devices if setup else 0)
+    cache = args.compile_cache if args.compile_cache is not None else (setup.compile_cache if setup else runtime.DEFAULT)
+    runtime.configure(devices, None if cache in ("off", "") else cache)
+
+    import jax
+
+    jax.monitoring.register_event_duration_secs_listener(_on_duration)
+    rows = []
+    for name in names:
+        row = run_workload(name, args.runs, args.chunk, devices, extra)
+        if row is not None:
+            rows.append(row)
+    if not rows:
+        print("lpjax.bench: error: no workload ran", file=sys.stderr)
+        return 2
+    print(format_table(rows))
+    print(json.dumps(rows[0] if len(rows) == 1 else rows))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

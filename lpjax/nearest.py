@@ -1,0 +1,220 @@
+"""Nearest point of a point cloud to a query: the straightforward search and a pruned one.
+
+Both find, for a query q (3,), the valid cloud slot with the smallest |q - p|^2 (ties to the
+lowest index; masked slots count as ``EMPTY_CLOUD_SQUARED_DISTANCE``, as in
+:func:`lpjax.barrier.squared_distances`) and return the same three values bit for bit.
+
+The clouds robots see are tables shared by every run of a batch: the static obstacles' points,
+and the unit-sphere pattern that another robot's sampled sphere is made of (p = c + r u). The
+pruned search uses that under ``vmap``: for a batch of C queries,
+
+1. a *screen*: |q - p|^2 - |w|^2 = r (r |u|^2 - 2 w . u) with w = q - c for every slot, as one
+   matrix product [w, r] (C S, 4) @ [-2 U^T; |u|^2] (4, M) against the shared table -- a real
+   GEMM, about 10x faster here than the vmapped difference-and-norm -- and the minimum of each
+   block of ``block`` consecutive slots;
+2. the ``candidates`` blocks with the smallest screened minima are gathered and their exact
+   squared distances recomputed with the straightforward arithmetic;
+3. the screen's rounding error is bounded (``SCREEN_TOLERANCE_EPS`` eps (|w| + r max|u|)^2, with
+   a wide margin), so if every block outside the candidates screens above the smallest screened
+   value plus that bound, the exact minimiser and all its ties are among the candidates and the
+   result is the straightforward one. If any query of the batch fails that check (many
+   near-equidistant points, e.g. a query at a sphere's centre, or non-finite input), the whole
+   batch takes the straightforward search instead (``lax.cond``), so the result never differs.
+
+Under a second, outer ``vmap`` (e.g. over robots in the ``simultaneous`` order) the check's
+``lax.cond`` becomes a select and both branches run: correct, but no faster.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+#: Squared distance of a masked slot [m^2] (the value :mod:`lpjax.barrier` uses).
+EMPTY_CLOUD_SQUARED_DISTANCE = 1e12
+
+#: Screen tolerance in units of eps (|w| + r max|u|)^2; the rounding error of the 4-term screen is a
+#: few eps times that, so this leaves a wide margin (a wider one only costs a fallback now and then).
+SCREEN_TOLERANCE_EPS = 64.0
+
+#: Defaults of the pruned search: slots per block and candidate blocks per query.
+BLOCK = 32
+CANDIDATES = 4
+
+SEARCHES = ("direct", "matmul")
+
+
+class Nearest(NamedTuple):
+    """Nearest slot: squared_distance () [m^2], index () int32 (flat, group-major), point (3,) [m]."""
+
+    squared_distance: Array
+    index: Array
+    point: Array
+
+
+def scaled_offsets(scale: Array, table: Array) -> Array:
+    """scale * table, rounded on its own: the barrier stops XLA from contracting the product with a
+    later addition into an FMA in some fusions and not in others, so that every search (and
+    :func:`lpjax.rollout.perceived_cloud`) rounds c + r u the same way."""
+    return jax.lax.optimization_barrier(scale * table)
+
+
+def _points(table: Array, base: Array, scale: Array, affine: bool) -> Array:
+    """Slot positions (S, M, 3): base[s] + scale * table[m] (affine) or the table itself (S = 1)."""
+    if affine:
+        return base[:, None, :] + scaled_offsets(scale, table)[None]
+    return table[None]
+
+
+def _direct(query, table, slot_mask, base, scale, group_mask, affine: bool) -> Nearest:
+    points = _points(table, base, scale, affine)
+    diff = points - query
+    d2 = jnp.sum(diff * diff, axis=-1)
+    mask = group_mask[:, None] & slot_mask[None, :]
+    d2 = jnp.where(mask, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype)).reshape(-1)
+    index = jnp.argmin(d2)
+    return Nearest(d2[index], index.astype(jnp.int32), points.reshape(-1, 3)[index])
+
+
+#: Screen value of a masked or padding slot (any value >= MASKED_SCREEN / 10 means "masked").
+MASKED_SCREEN = 1e30
+
+
+def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int,
+                  candidates: int) -> tuple[Nearest, Array]:
+    """The screen-and-recompute search for C queries (table, slot_mask shared); returns (result, complete (C,))."""
+    dtype = query.dtype
+    count, groups, slots = query.shape[0], group_mask.shape[1], table.shape[0]
+    blocks_per_group = -(-slots // block)
+    padded = blocks_per_group * block
+    total_blocks = groups * blocks_per_group
+    table_padded = jnp.pad(table, ((0, padded - slots), (0, 0)))
+    slot_ok = jnp.pad(slot_mask, (0, padded - slots))  # padding slots are masked
+    if not affine:
+        base = jnp.zeros((count, 1, 3), dtype)
+        scale = jnp.ones((count,), dtype)
+    # 1. screen |w - s u|^2 = [-2 s w, s^2, |w|^2 + group penalty, 1] . [u, |u|^2, 1, slot penalty]:
+    #    one GEMM against the shared table, masks folded in as a large penalty (exact zeros elsewhere)
+    offset = query[:, None, :] - base  # w, (C, S, 3)
+    offset_sq = jnp.sum(offset * offset, axis=-1)  # (C, S)
+    big = jnp.asarray(MASKED_SCREEN, dtype)
+    lhs = jnp.concatenate([
+        -2.0 * scale[:, None, None] * offset,
+        jnp.broadcast_to((scale * scale)[:, None, None], (count, groups, 1)),
+        (offset_sq + jnp.where(group_mask, 0.0, big))[..., None],
+        jnp.ones((count, groups, 1), dtype),
+    ], axis=-1).reshape(count * groups, 6)
+    rhs = jnp.concatenate([
+        table_padded.T,
+        jnp.sum(table_padded * table_padded, axis=-1)[None],
+        jnp.ones((1, padded), dtype),
+        jnp.where(slot_ok, 0.0, big)[None].astype(dtype),
+    ], axis=0)  # (6, padded)
+    screen = lhs @ rhs  # (C S, padded)
+    block_min = jax.lax.reduce_window(screen, jnp.asarray(jnp.inf, dtype), jax.lax.min, (1, block), (1, block), "VALID")
+    block_min = block_min.reshape(count, total_blocks)
+    best = jnp.min(block_min, axis=-1)
+    # 2. the `candidates` best blocks (lowest block index first among equal minima)
+    block_ids = jnp.arange(total_blocks)
+    chosen, remaining = [], block_min
+    for _ in range(min(candidates, total_blocks)):
+        low = jnp.min(remaining, axis=-1, keepdims=True)
+        pick = jnp.min(jnp.where(remaining == low, block_ids, total_blocks), axis=-1)
+        pick = jnp.minimum(pick, total_blocks - 1)  # NaN rows pick any block (and fall back)
+        chosen.append(pick)
+        remaining = jnp.where(block_ids == pick[:, None], jnp.inf, remaining)
+    chosen = jnp.stack(chosen, axis=1)  # (C, K)
+    rest = jnp.min(remaining, axis=-1)  # inf when every block was chosen
+    # 3. completeness: every block left out screens above best + the rounding bound
+    reach = jnp.sqrt(jnp.max(offset_sq, axis=-1)) + jnp.abs(scale) * jnp.sqrt(jnp.max(jnp.sum(table * table, -1)))
+    tolerance = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * reach * reach
+    all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
+    complete = all_masked | ((rest > best + tolerance) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
+    # exact squared distances of the candidates, with the straightforward arithmetic
+    group, block_in_group = chosen // blocks_per_group, chosen % blocks_per_group
+    slot = block_in_group[..., None] * block + jnp.arange(block)  # (C, K, B)
+    unit = table_padded[slot]  # (C, K, B, 3)
+    rows = jnp.arange(count)[:, None]
+    if affine:
+        points = base[rows, group][:, :, None, :] + scaled_offsets(scale[:, None, None, None], unit)
+    else:
+        points = unit
+    diff = points - query[:, None, None, :]
+    d2 = jnp.sum(diff * diff, axis=-1)
+    valid = group_mask[rows, group][..., None] & slot_ok[slot]
+    d2 = jnp.where(valid, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
+    d2 = jnp.where(slot < slots, d2, jnp.inf)
+    flat_index = (group[..., None] * slots + slot).astype(jnp.int32)
+    d2, flat_index, points = d2.reshape(count, -1), flat_index.reshape(count, -1), points.reshape(count, -1, 3)
+    minimum = jnp.min(d2, axis=-1, keepdims=True)
+    key = jnp.where(d2 == minimum, flat_index, jnp.iinfo(jnp.int32).max)
+    position = jnp.argmin(key, axis=-1)
+    take = lambda x: jnp.take_along_axis(x, position[:, None], axis=1)[:, 0]
+    point = jnp.take_along_axis(points, position[:, None, None], axis=1)[:, 0]
+    return Nearest(take(d2), take(key), point), complete
+
+
+@functools.lru_cache(maxsize=None)
+def _search(affine: bool, block: int, candidates: int):
+    """The custom-vmapped search for one static setting (cached: one primitive per setting)."""
+
+    @jax.custom_batching.custom_vmap
+    def search(query, table, slot_mask, base, scale, group_mask):
+        return _direct(query, table, slot_mask, base, scale, group_mask, affine)
+
+    @search.def_vmap
+    def rule(axis_size, in_batched, query, table, slot_mask, base, scale, group_mask):
+        def batched(x, is_batched):
+            return x if is_batched else jnp.broadcast_to(x, (axis_size,) + x.shape)
+
+        args = [batched(x, b) for x, b in zip((query, table, slot_mask, base, scale, group_mask), in_batched)]
+        direct = jax.vmap(functools.partial(_direct, affine=affine))
+        if in_batched[1] or in_batched[2]:  # per-run tables: nothing shared to screen against
+            return direct(*args), Nearest(True, True, True)
+        query, _, _, base, scale, group_mask = args
+        fast, complete = _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine, block, candidates)
+        fallback = jax.vmap(lambda q, b, s, g: _direct(q, table, slot_mask, b, s, g, affine))
+        out = jax.lax.cond(jnp.all(complete), lambda: fast, lambda: fallback(query, base, scale, group_mask))
+        return out, Nearest(True, True, True)
+
+    return search
+
+
+def nearest_in_cloud(query: Array, points: Array, mask: Array, search: str = "matmul",
+                     block: int = BLOCK, candidates: int = CANDIDATES) -> Nearest:
+    """Nearest valid slot of the cloud ``points`` (N, 3), ``mask`` (N,) to ``query`` (3,).
+
+    ``search`` (static): ``"direct"`` or ``"matmul"`` (pruned; equal results, faster under vmap
+    when ``points`` and ``mask`` are shared by the batch). Index in [0, N); for an empty cloud
+    index 0, point ``points[0]``, squared distance ``EMPTY_CLOUD_SQUARED_DISTANCE``.
+    """
+    _check(search)
+    args = (query, points, mask, jnp.zeros((1, 3), points.dtype), jnp.ones((), points.dtype), jnp.ones((1,), bool))
+    if search == "direct":
+        return _direct(*args, affine=False)
+    return _search(False, block, candidates)(*args)
+
+
+def nearest_on_spheres(query: Array, unit: Array, centers: Array, radius: Array, sphere_mask: Array,
+                       search: str = "matmul", block: int = BLOCK, candidates: int = CANDIDATES) -> Nearest:
+    """Nearest point of sampled spheres p[s, m] = centers[s] + radius * unit[m] to ``query`` (3,).
+
+    unit (M, 3) the shared sample pattern; centers (S, 3) [m]; radius () [m]; sphere_mask (S,)
+    drops whole spheres. Index s * M + m (the order of ``(centers[:, None] + radius * unit).reshape(-1, 3)``).
+    """
+    _check(search)
+    args = (query, unit, jnp.ones(unit.shape[:1], bool), centers, jnp.asarray(radius, unit.dtype), sphere_mask)
+    if search == "direct":
+        return _direct(*args, affine=True)
+    return _search(True, block, candidates)(*args)
+
+
+def _check(search: str) -> None:
+    if search not in SEARCHES:
+        raise ValueError(f"sim.nearest: {search!r} is not one of {SEARCHES}")
+

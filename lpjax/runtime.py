@@ -1,0 +1,111 @@
+"""Process set-up before JAX starts: how many devices a batch is sharded over, and the compile cache.
+
+Call :func:`configure` once, before anything creates a JAX array (the sweep and the bench do it
+first thing). It
+
+- exposes the CPU cores as JAX CPU devices (``jax_num_cpu_devices``; ``vmap`` alone keeps a batch
+  on one core): ``devices=0`` means one device per core. On a GPU machine the accelerators are the
+  default devices and nothing CPU-specific is forced; ``devices=0`` then means all of them.
+- turns on JAX's persistent compilation cache (``jax_compilation_cache_dir``), so a sweep started as
+  a separate process with the same static configuration loads its program instead of compiling it.
+  Default location: ``$LPJAX_COMPILE_CACHE`` if set, else ``$XDG_CACHE_HOME/lpjax/jax`` (usually
+  ``~/.cache/lpjax/jax``); ``compile_cache=None`` or ``""`` turns it off.
+
+Config keys: ``mc.devices`` (int >= 0, 0 = all) and ``mc.compile_cache`` (path, or null / "" = off).
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any, NamedTuple
+
+#: Marker for "use the default cache location".
+DEFAULT = "default"
+
+_state: dict[str, Any] = {"devices": 0, "configured": False}
+
+
+class RuntimeSetup(NamedTuple):
+    """What :func:`configure` set: requested devices (0 = all), cache directory (None = off), and
+    whether JAX had already started (then the device count could not be changed)."""
+
+    devices: int
+    compile_cache: str | None
+    backend_was_running: bool
+
+
+def default_cache_dir() -> str:
+    """``$LPJAX_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/lpjax/jax`` (``~/.cache/lpjax/jax``)."""
+    if os.environ.get("LPJAX_COMPILE_CACHE"):
+        return os.path.expanduser(os.environ["LPJAX_COMPILE_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "lpjax", "jax")
+
+
+def _backend_running() -> bool:
+    from jax._src import xla_bridge
+
+    return bool(xla_bridge.backends_are_initialized())
+
+
+def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeSetup:
+    """Set the device count and the persistent compilation cache; call before JAX starts.
+
+    ``devices``: CPU devices to expose and shard over (0 = one per core; on a GPU all GPUs).
+    ``compile_cache``: a directory, ``DEFAULT`` (see :func:`default_cache_dir`), or None / "" (off).
+    If JAX is already running the device count stays as it is (batches use what exists).
+    """
+    import jax
+
+    if not isinstance(devices, int) or isinstance(devices, bool) or devices < 0:
+        raise ValueError(f"mc.devices={devices!r}: must be an integer >= 0 (0 = all)")
+    running = _backend_running()
+    if not running:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        # only the CPU platform reads this; a GPU stays the default backend
+        jax.config.update("jax_num_cpu_devices", devices or cores)
+    cache = default_cache_dir() if compile_cache == DEFAULT else (os.path.expanduser(compile_cache) if compile_cache else None)
+    if cache:
+        os.makedirs(cache, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", cache)
+        # cache every program that took a second or more to compile (JAX's default threshold)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    else:
+        jax.config.update("jax_compilation_cache_dir", None)
+    _state.update(devices=devices, configured=True)
+    return RuntimeSetup(devices, cache, running)
+
+
+def configure_from_config(cfg) -> RuntimeSetup:
+    """:func:`configure` from a composed config's ``mc.devices`` and ``mc.compile_cache``."""
+    mc = cfg.mc
+    cache = mc.get("compile_cache", DEFAULT)
+    return configure(int(mc.get("devices", 0)), cache if cache is not None else None)
+
+
+def configure_from_overrides(overrides: list[str]) -> RuntimeSetup | None:
+    """Compose the config of ``overrides`` (sweeps: the first grid point) and :func:`configure` from it.
+
+    Bad overrides are left for the caller's own composition to report: then nothing is set and
+    None is returned.
+    """
+    try:
+        from lpjax.sweep import compose_points, expand_overrides
+
+        _, points = expand_overrides([o for o in overrides if not o.startswith("-")])
+        (cfg, _), = compose_points(points[:1])
+        return configure_from_config(cfg)
+    except Exception:  # reported, with its one-line message, by the run that follows
+        return None
+
+
+def shard_devices(count: int | None = None) -> list:
+    """The devices a batch is sharded over: the first ``count`` default devices (None: the
+    configured ``mc.devices``; 0: all)."""
+    import jax
+
+    count = _state["devices"] if count is None else count
+    available = jax.devices()
+    if count and count > len(available):
+        raise ValueError(f"mc.devices={count}: only {len(available)} {available[0].platform} device(s) available")
+    return available[:count] if count else available
