@@ -44,10 +44,16 @@ class BarrierInfo(NamedTuple):
     clearance: Array
 
 
+def sum_of_squares(diff: Array) -> Array:
+    """(x^2 + y^2) + z^2 over the last axis (3), in this fixed order whatever XLA fuses it with
+    (a reduction's order may depend on the fusion), so every nearest-point search rounds alike."""
+    x, y, z = diff[..., 0], diff[..., 1], diff[..., 2]
+    return (x * x + y * y) + z * z
+
+
 def squared_distances(query: Array, cloud: PointCloud) -> Array:
     """|q - p|^2 for every slot (N,), with masked slots at ``EMPTY_CLOUD_SQUARED_DISTANCE``."""
-    diff = cloud.points - query
-    d2 = jnp.sum(diff * diff, axis=-1)
+    d2 = sum_of_squares(cloud.points - query)
     return jnp.where(cloud.mask, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype))
 
 

@@ -12,12 +12,11 @@ pruned search uses that under ``vmap``: for a batch of C queries,
    matrix product [w, r] (C S, 4) @ [-2 U^T; |u|^2] (4, M) against the shared table -- a real
    GEMM, about 10x faster here than the vmapped difference-and-norm -- and the minimum of each
    block of ``block`` consecutive slots;
-2. the ``candidates`` blocks with the smallest screened minima are gathered and their exact
-   squared distances recomputed with the straightforward arithmetic;
-3. the screen's rounding error is bounded (``SCREEN_TOLERANCE_EPS`` eps (|w| + r max|u|)^2, with
-   a wide margin), so if every block outside the candidates screens above the smallest screened
-   value plus that bound, the exact minimiser and all its ties are among the candidates and the
-   result is the straightforward one. If any query of the batch fails that check (many
+2. the screen's rounding error is bounded (``SCREEN_TOLERANCE_EPS`` eps (|w| + r max|u|)^2, with
+   a wide margin), so the exact minimiser and all its ties lie in blocks whose screened minimum is
+   within that bound of the smallest; when there are at most ``candidates`` such blocks (almost
+   always one or two), they are gathered and their exact squared distances recomputed with the
+   straightforward arithmetic, and the result is the straightforward one. If any query of the batch fails that check (many
    near-equidistant points, e.g. a query at a sphere's centre, or non-finite input), the whole
    batch takes the straightforward search instead (``lax.cond``), so the result never differs.
 
@@ -35,16 +34,20 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from lpjax.barrier import sum_of_squares
+
 #: Squared distance of a masked slot [m^2] (the value :mod:`lpjax.barrier` uses).
 EMPTY_CLOUD_SQUARED_DISTANCE = 1e12
 
-#: Screen tolerance in units of eps (|w| + r max|u|)^2; the rounding error of the 4-term screen is a
-#: few eps times that, so this leaves a wide margin (a wider one only costs a fallback now and then).
-SCREEN_TOLERANCE_EPS = 64.0
+#: Screen tolerance in units of eps (|w| + r max|u|)^2 + eps d2_min: the screen's rounding error
+#: (a 4-term dot product plus one addition) is below 6 eps (|w| + r |u|)^2 for each of the two slots
+#: compared, and the straightforward d2's below 4 eps d2, so 16 leaves a margin (a wider one only
+#: costs a fallback now and then).
+SCREEN_TOLERANCE_EPS = 16.0
 
 #: Defaults of the pruned search: slots per block and candidate blocks per query.
 BLOCK = 32
-CANDIDATES = 4
+CANDIDATES = 2
 
 SEARCHES = ("direct", "matmul")
 
@@ -74,7 +77,7 @@ def _points(table: Array, base: Array, scale: Array, affine: bool) -> Array:
 def _direct(query, table, slot_mask, base, scale, group_mask, affine: bool) -> Nearest:
     points = _points(table, base, scale, affine)
     diff = points - query
-    d2 = jnp.sum(diff * diff, axis=-1)
+    d2 = sum_of_squares(diff)
     mask = group_mask[:, None] & slot_mask[None, :]
     d2 = jnp.where(mask, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype)).reshape(-1)
     index = jnp.argmin(d2)
@@ -94,47 +97,54 @@ def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool
     padded = blocks_per_group * block
     total_blocks = groups * blocks_per_group
     table_padded = jnp.pad(table, ((0, padded - slots), (0, 0)))
+    real_slot = jnp.arange(padded) < slots
     slot_ok = jnp.pad(slot_mask, (0, padded - slots))  # padding slots are masked
+    screen_table = table_padded
     if not affine:
-        base = jnp.zeros((count, 1, 3), dtype)
+        # screen in coordinates centred on the table (smaller |w|: a tighter rounding bound); the
+        # exact recompute below uses the table itself
+        centre = 0.5 * (jnp.max(jnp.where(slot_mask[:, None], table, -jnp.inf), axis=0)
+                        + jnp.min(jnp.where(slot_mask[:, None], table, jnp.inf), axis=0))
+        centre = jnp.where(jnp.isfinite(centre), centre, 0.0)
+        screen_table = jnp.where(real_slot[:, None], table_padded - centre, 0.0)
+        base = jnp.broadcast_to(centre, (count, 1, 3))
         scale = jnp.ones((count,), dtype)
-    # 1. screen |w - s u|^2 = [-2 s w, s^2, |w|^2 + group penalty, 1] . [u, |u|^2, 1, slot penalty]:
-    #    one GEMM against the shared table, masks folded in as a large penalty (exact zeros elsewhere)
+    # 1. screen |w - s u|^2 - |w|^2 = [-2 s w, s^2] . [u, |u|^2 + slot penalty]: one K = 4 GEMM against
+    #    the shared table (masked and padding slots pushed up by a large penalty), block minima, then
+    #    the per-row constant |w|^2 (+ a penalty for masked groups) added to the few block minima
     offset = query[:, None, :] - base  # w, (C, S, 3)
     offset_sq = jnp.sum(offset * offset, axis=-1)  # (C, S)
     big = jnp.asarray(MASKED_SCREEN, dtype)
-    lhs = jnp.concatenate([
-        -2.0 * scale[:, None, None] * offset,
-        jnp.broadcast_to((scale * scale)[:, None, None], (count, groups, 1)),
-        (offset_sq + jnp.where(group_mask, 0.0, big))[..., None],
-        jnp.ones((count, groups, 1), dtype),
-    ], axis=-1).reshape(count * groups, 6)
-    rhs = jnp.concatenate([
-        table_padded.T,
-        jnp.sum(table_padded * table_padded, axis=-1)[None],
-        jnp.ones((1, padded), dtype),
-        jnp.where(slot_ok, 0.0, big)[None].astype(dtype),
-    ], axis=0)  # (6, padded)
-    screen = lhs @ rhs  # (C S, padded)
+    lhs = jnp.concatenate([-2.0 * scale[:, None, None] * offset,
+                           jnp.broadcast_to((scale * scale)[:, None, None], (count, groups, 1))], axis=-1)
+    rhs = jnp.concatenate([screen_table.T,
+                           (jnp.sum(screen_table * screen_table, axis=-1) + jnp.where(slot_ok, 0.0, big))[None]], axis=0)
+    screen = lhs.reshape(count * groups, 4) @ rhs  # (C S, padded)
     block_min = jax.lax.reduce_window(screen, jnp.asarray(jnp.inf, dtype), jax.lax.min, (1, block), (1, block), "VALID")
-    block_min = block_min.reshape(count, total_blocks)
+    row_offset = offset_sq + jnp.where(group_mask, 0.0, big)
+    block_min = (block_min.reshape(count, groups, blocks_per_group) + row_offset[..., None]).reshape(count, total_blocks)
     best = jnp.min(block_min, axis=-1)
-    # 2. the `candidates` best blocks (lowest block index first among equal minima)
+    # 2. candidates: every block whose minimum screens within the rounding bound of the best; complete
+    #    when there are at most `candidates` of them (almost always one or two)
+    table_reach = jnp.sqrt(jnp.max(jnp.where(slot_ok, jnp.sum(screen_table * screen_table, -1), 0.0)))
+    reach = jnp.sqrt(jnp.max(offset_sq, axis=-1)) + jnp.abs(scale) * table_reach
+    # the straightforward d2 is to the rounded point fl(c + r u): add its rounding, 2 d eps |c + r u|
+    magnitude = (jnp.sqrt(jnp.max(jnp.sum(base * base, -1), axis=-1)) + jnp.abs(scale) * table_reach
+                 if affine else jnp.zeros_like(best))
+    distance = jnp.sqrt(jnp.clip(best, 0.0, EMPTY_CLOUD_SQUARED_DISTANCE))
+    tolerance = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * (reach * reach + best + 2.0 * distance * magnitude)
+    near = block_min <= (best + tolerance)[:, None]
     block_ids = jnp.arange(total_blocks)
-    chosen, remaining = [], block_min
+    chosen, previous = [], jnp.full((count,), -1)
     for _ in range(min(candidates, total_blocks)):
-        low = jnp.min(remaining, axis=-1, keepdims=True)
-        pick = jnp.min(jnp.where(remaining == low, block_ids, total_blocks), axis=-1)
-        pick = jnp.minimum(pick, total_blocks - 1)  # NaN rows pick any block (and fall back)
+        pick = jnp.min(jnp.where(near & (block_ids > previous[:, None]), block_ids, total_blocks), axis=-1)
+        pick = jnp.where(pick < total_blocks, pick, jnp.maximum(previous, 0))  # fewer: repeat one (harmless)
         chosen.append(pick)
-        remaining = jnp.where(block_ids == pick[:, None], jnp.inf, remaining)
+        previous = pick
     chosen = jnp.stack(chosen, axis=1)  # (C, K)
-    rest = jnp.min(remaining, axis=-1)  # inf when every block was chosen
-    # 3. completeness: every block left out screens above best + the rounding bound
-    reach = jnp.sqrt(jnp.max(offset_sq, axis=-1)) + jnp.abs(scale) * jnp.sqrt(jnp.max(jnp.sum(table * table, -1)))
-    tolerance = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * reach * reach
+    # 3. completeness: no block outside the candidates screens within the bound
     all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
-    complete = all_masked | ((rest > best + tolerance) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
+    complete = all_masked | ((jnp.sum(near, axis=-1) <= candidates) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
     # exact squared distances of the candidates, with the straightforward arithmetic
     group, block_in_group = chosen // blocks_per_group, chosen % blocks_per_group
     slot = block_in_group[..., None] * block + jnp.arange(block)  # (C, K, B)
@@ -145,7 +155,7 @@ def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool
     else:
         points = unit
     diff = points - query[:, None, None, :]
-    d2 = jnp.sum(diff * diff, axis=-1)
+    d2 = sum_of_squares(diff)
     valid = group_mask[rows, group][..., None] & slot_ok[slot]
     d2 = jnp.where(valid, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
     d2 = jnp.where(slot < slots, d2, jnp.inf)
