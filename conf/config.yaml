@@ -53,6 +53,8 @@ mc:
   runs: 255          # perturbed runs per grid point (the nominal run is added)
   seed: 0
   init_noise: 0.02   # [m] std of the start-position jitter (x, y)
-  chunk: 256         # runs per compiled batch
+  chunk: 256         # runs per compiled batch (rounded up to a multiple of the devices)
+  devices: 0         # devices each chunk is split over: CPU cores exposed as JAX devices (GPUs on a GPU); 0 = all
+  compile_cache: ${oc.env:LPJAX_COMPILE_CACHE,'~/.cache/lpjax/jax'}  # persistent XLA compilation cache; null or '' = off
 
 record: []           # run indices whose trajectories are kept and plotted

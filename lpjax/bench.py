@@ -9,8 +9,8 @@ devices :func:`lpjax.runtime.configure` set up. A workload is a list of Hydra ov
 
 Prints one table row per workload and, as the last line, one JSON object (a list when several
 workloads ran) with: workload, overrides, runs, steps, robots, chunk, devices, wall_s (compile
-included), compile_s (tracing, lowering and XLA compilation, from JAX's own timers; near zero on
-a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
+included), compile_s (wall time spent tracing, lowering and compiling, from JAX's own timers;
+small on a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
 resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
 compile_cache.
 """
@@ -33,12 +33,23 @@ WORKLOADS: dict[str, list[str]] = {
 
 _COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/jaxpr_trace_duration")
-_compile_seconds = [0.0]
+_compile_intervals: list[tuple[float, float]] = []
 
 
 def _on_duration(event: str, duration: float, **_) -> None:
-    if event in _COMPILE_EVENTS:
-        _compile_seconds[0] += duration
+    if event in _COMPILE_EVENTS:  # intervals: per-device compilations in threads overlap
+        end = time.perf_counter()
+        _compile_intervals.append((end - duration, end))
+
+
+def _covered_seconds(intervals: list[tuple[float, float]]) -> float:
+    """Length of the union of ``intervals`` (wall time during which something compiled)."""
+    total, reach = 0.0, -float("inf")
+    for start, end in sorted(intervals):
+        if end > reach:
+            total += end - max(start, reach)
+            reach = end
+    return total
 
 
 def peak_rss_mb() -> float:
@@ -55,6 +66,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     from lpjax import batching, sweep
     from lpjax.config import ConfigError, scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.metrics import STATUS_NAMES
+    from lpjax.runtime import shard_devices
     from lpjax.scenario import run_seed
 
     overrides = WORKLOADS[name] + list(extra) + [f"mc.runs={runs - 1}"] + ([f"mc.chunk={chunk}"] if chunk else [])
@@ -70,16 +82,15 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     seeds = np.array([run_seed(cfg.mc.seed, i) for i in range(runs)], np.uint32)
     noises = np.full(runs, float(cfg.mc.init_noise))
     nominal = np.arange(runs) == 0
-    mesh = batching.run_mesh(devices)
-    width = 1 if mesh is None else mesh.size
+    width = len(shard_devices(devices))
     counts = np.zeros(len(STATUS_NAMES), np.int64)  # only this is kept per chunk: memory does not grow with runs
-    compile_before = _compile_seconds[0]
+    compile_before = len(_compile_intervals)
     started = time.perf_counter()
     for _, _, (metrics, _) in batching.iterate_chunks(seeds, noises, nominal, params, scenario, config,
                                                       int(cfg.mc.chunk), devices=devices):
         counts += np.bincount(metrics.status, minlength=len(STATUS_NAMES))
     wall = time.perf_counter() - started
-    compile_s = _compile_seconds[0] - compile_before
+    compile_s = _covered_seconds(_compile_intervals[compile_before:])
     device = jax.devices()[0]
     robot_steps = runs * config.steps * config.num_robots
     return {
@@ -129,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="devices to shard each chunk over (CPU: cores exposed as devices); default mc.devices, 0 = all")
     parser.add_argument("--compile-cache", default=None,
                         help="persistent compilation cache directory; 'off' disables (default: mc.compile_cache)")
-    args = parser.parse_args(argv)
+    args = parser.parse_intermixed_args(argv)
     names = [i for i in args.items if "=" not in i] or ["doorway"]
     extra = [i for i in args.items if "=" in i]
     unknown = [n for n in names if n not in WORKLOADS]

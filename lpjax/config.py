@@ -84,6 +84,10 @@ def validate(cfg: DictConfig) -> None:
     for key in ("sim.steps", "sim.substeps", "mc.runs", "mc.chunk", "sensor.point_budget"):
         integer(key, 1)
     integer("mc.seed", 0)
+    if OmegaConf.select(cfg, "mc.devices") is not None:
+        integer("mc.devices", 0)
+    cache = OmegaConf.select(cfg, "mc.compile_cache")
+    _require(cache is None or isinstance(cache, str), "mc.compile_cache", cache, "a directory path, or null / '' (off)")
     for key in ("sim.control_dt", "plant.mass", "plant.inertia", "cbf.delta", "nominal.taper_distance",
                 "nominal.state_weight", "nominal.input_weight", "metrics.arrival_radius",
                 "sensor.robot_radius", "liveness.epsilon"):

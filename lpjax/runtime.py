@@ -8,8 +8,8 @@ first thing). It
   default devices and nothing CPU-specific is forced; ``devices=0`` then means all of them.
 - turns on JAX's persistent compilation cache (``jax_compilation_cache_dir``), so a sweep started as
   a separate process with the same static configuration loads its program instead of compiling it.
-  Default location: ``$LPJAX_COMPILE_CACHE`` if set, else ``$XDG_CACHE_HOME/lpjax/jax`` (usually
-  ``~/.cache/lpjax/jax``); ``compile_cache=None`` or ``""`` turns it off.
+  Default location (``mc.compile_cache`` in ``conf/config.yaml``): ``$LPJAX_COMPILE_CACHE`` if set,
+  else ``~/.cache/lpjax/jax``; ``compile_cache=None`` or ``""`` turns it off.
 
 Config keys: ``mc.devices`` (int >= 0, 0 = all) and ``mc.compile_cache`` (path, or null / "" = off).
 """
@@ -35,11 +35,8 @@ class RuntimeSetup(NamedTuple):
 
 
 def default_cache_dir() -> str:
-    """``$LPJAX_COMPILE_CACHE``, else ``$XDG_CACHE_HOME/lpjax/jax`` (``~/.cache/lpjax/jax``)."""
-    if os.environ.get("LPJAX_COMPILE_CACHE"):
-        return os.path.expanduser(os.environ["LPJAX_COMPILE_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "lpjax", "jax")
+    """``$LPJAX_COMPILE_CACHE``, else ``~/.cache/lpjax/jax`` (the default of ``mc.compile_cache``)."""
+    return os.path.expanduser(os.environ.get("LPJAX_COMPILE_CACHE") or os.path.join("~", ".cache", "lpjax", "jax"))
 
 
 def _backend_running() -> bool:
@@ -68,8 +65,8 @@ def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeS
     if cache:
         os.makedirs(cache, exist_ok=True)
         jax.config.update("jax_compilation_cache_dir", cache)
-        # cache every program that took a second or more to compile (JAX's default threshold)
-        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+        # cache every program (JAX by default skips those compiled in under a second)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     else:
         jax.config.update("jax_compilation_cache_dir", None)
     _state.update(devices=devices, configured=True)
@@ -79,8 +76,7 @@ def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeS
 def configure_from_config(cfg) -> RuntimeSetup:
     """:func:`configure` from a composed config's ``mc.devices`` and ``mc.compile_cache``."""
     mc = cfg.mc
-    cache = mc.get("compile_cache", DEFAULT)
-    return configure(int(mc.get("devices", 0)), cache if cache is not None else None)
+    return configure(int(mc.get("devices", 0)), mc.get("compile_cache", DEFAULT))
 
 
 def configure_from_overrides(overrides: list[str]) -> RuntimeSetup | None:

@@ -274,6 +274,8 @@ def _multirun(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-m", "--multirun") for a in argv):
+        from lpjax.runtime import configure_from_overrides
+        configure_from_overrides([a for a in argv if a not in ("-m", "--multirun")])
         _multirun(argv)
         return 0
     if any(a in ("-h", "--help") for a in argv):
@@ -283,6 +285,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         _, points = expand_overrides(argv)
+        from lpjax.runtime import configure_from_overrides
+        configure_from_overrides(points[0].overrides)  # devices and compile cache, before JAX starts
         result = execute(points)
     except ConfigError as error:
         print(f"lpjax.sweep: error: {error}", file=sys.stderr)

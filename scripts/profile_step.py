@@ -55,13 +55,17 @@ def main() -> None:
     def commands(carry, p):
         return [rollout.robot_command(r, carry.states, present, ones, scenario, p, config)[:2] for r in range(k)]
 
-    def distances(carry, p):
+    def distances_direct(carry, p):
         out = []
         for r in range(k):
             cloud = rollout.perceived_cloud(r, carry.states.position, present, scenario, p.robot_radius)
             d2 = barrier.squared_distances(carry.states.position[r], cloud)
             out.append(barrier.nearest_point(carry.states.position[r], cloud, d2))
         return out
+
+    def distances_matmul(carry, p):
+        return [rollout.perceived_nearest(r, carry.states.position, present, scenario, p.robot_radius, "matmul")
+                for r in range(k)]
 
     def plant(carry, p):
         thrust = p.plant.mass * p.plant.gravity
@@ -87,7 +91,8 @@ def main() -> None:
         return best / args.steps
 
     parts = {"control step (all)": full, "perception + command (k robots)": commands,
-             "distance pass + nearest (k robots)": distances, f"plant: {config.substeps} RK4 sub-steps (k robots)": plant}
+             "nearest point, direct (k robots)": distances_direct,
+             "nearest point, matmul (k robots)": distances_matmul, f"plant: {config.substeps} RK4 sub-steps (k robots)": plant}
     total = None
     print(f"chunk={args.chunk} robots={k} cloud={scenario.static_cloud.points.shape[0]}+"
           f"{(k - 1) * scenario.robot_sphere_unit.shape[0]} points  jax {jax.__version__} {jax.devices()[0]}")

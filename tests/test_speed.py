@@ -1,0 +1,174 @@
+"""The fast paths equal the straightforward ones: the pruned nearest-point search, the rollout with
+it, the batch sharded over 2 CPU devices; the bench's output; the compile cache."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from lpjax import nearest
+from lpjax.cloud import unit_sphere_grid
+
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
+def sphere_cloud(rng, spheres=5, grid=21, dtype=jnp.float32):
+    centres = rng.uniform(-2, 2, size=(spheres, 3))
+    unit = unit_sphere_grid(grid)
+    points = (centres[:, None] + rng.uniform(0.1, 0.4, size=(spheres, 1, 1)) * unit[None]).reshape(-1, 3)
+    return jnp.asarray(points, dtype), centres
+
+
+def assert_same(a, b):
+    for x, y, name in zip(a, b, a._fields):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+
+
+def batched_search(search, points, mask):
+    return jax.jit(jax.vmap(lambda q: nearest.nearest_in_cloud(q, points, mask, search)))
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_pruned_cloud_search_equals_direct_and_uses_the_screen(dtype):
+    rng = np.random.default_rng(0)
+    points, _ = sphere_cloud(rng, dtype=dtype)
+    mask = jnp.asarray(rng.uniform(size=points.shape[0]) > 0.1)
+    queries = jnp.asarray(rng.uniform(-3, 3, size=(96, 3)), dtype)
+    direct = batched_search("direct", points, mask)(queries)
+    assert_same(direct, batched_search("matmul", points, mask)(queries))
+    # the batch took the pruned path (no fallback), which is what the equality above exercised
+    count = queries.shape[0]
+    _, complete = nearest._pruned_batch(queries, points, mask, jnp.zeros((count, 1, 3), dtype),
+                                        jnp.ones((count,), dtype), jnp.ones((count, 1), bool), False,
+                                        nearest.BLOCK, nearest.CANDIDATES)
+    assert bool(jnp.all(complete))
+    # unbatched: the straightforward search itself
+    assert_same(nearest.nearest_in_cloud(queries[3], points, mask, "matmul"),
+                nearest.nearest_in_cloud(queries[3], points, mask, "direct"))
+
+
+def test_pruned_search_falls_back_where_the_screen_cannot_decide():
+    """A query at a sphere's centre is equidistant from all its points: the batch falls back to the
+    straightforward search (and gets its lowest-index tie). Masked, empty and non-finite too."""
+    rng = np.random.default_rng(1)
+    points, centres = sphere_cloud(rng, spheres=2, grid=15)
+    mask = jnp.ones(points.shape[0], bool)
+    queries = jnp.asarray(np.concatenate([centres[:1], rng.uniform(-3, 3, size=(7, 3))]), jnp.float32)
+    count = queries.shape[0]
+    _, complete = nearest._pruned_batch(queries, points, mask, jnp.zeros((count, 1, 3)), jnp.ones((count,)),
+                                        jnp.ones((count, 1), bool), False, nearest.BLOCK, nearest.CANDIDATES)
+    assert not bool(complete[0]) and bool(jnp.all(complete[1:]))
+    assert_same(batched_search("direct", points, mask)(queries), batched_search("matmul", points, mask)(queries))
+    empty = jnp.zeros_like(mask)
+    assert_same(batched_search("direct", points, empty)(queries), batched_search("matmul", points, empty)(queries))
+    bad = queries.at[2, 0].set(jnp.nan)
+    assert_same(batched_search("direct", points, mask)(bad), batched_search("matmul", points, mask)(bad))
+
+
+def test_pruned_sphere_search_equals_direct():
+    """Other robots' spheres c + r u: per-run centres, radii and masks against the shared pattern."""
+    rng = np.random.default_rng(2)
+    unit = jnp.asarray(unit_sphere_grid(37), jnp.float32)
+    count, spheres = 64, 3
+    queries = jnp.asarray(rng.uniform(-2, 2, size=(count, 3)), jnp.float32)
+    centres = jnp.asarray(rng.uniform(-2, 2, size=(count, spheres, 3)), jnp.float32)
+    radius = jnp.asarray(rng.uniform(0.05, 0.3, size=count), jnp.float32)
+    masks = jnp.asarray(rng.uniform(size=(count, spheres)) > 0.3)
+
+    def run(search):
+        return jax.jit(jax.vmap(lambda q, c, r, m: nearest.nearest_on_spheres(q, unit, c, r, m, search)))(
+            queries, centres, radius, masks)
+
+    assert_same(run("direct"), run("matmul"))
+
+
+EQUALITY_SCRIPT = textwrap.dedent("""
+    import json, sys
+    import numpy as np, pandas as pd
+    from lpjax import runtime
+    runtime.configure(devices=2, compile_cache=None)
+    import jax
+    from lpjax import batching, sweep
+    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.results import run_rows
+    from lpjax.scenario import run_seed
+    assert jax.device_count() == 2, jax.devices()
+
+    def rows(overrides, runs, devices):
+        (cfg, _), = sweep.compose_points([sweep.GridPoint(overrides, {})])
+        scenario, config = scenario_from_config(cfg), sim_config_from_config(cfg)
+        params = batching.stack_params([sim_params_from_config(cfg)], [runs])
+        seeds = np.array([run_seed(0, i) for i in range(runs)], np.uint32)
+        out = [m for _, _, (m, _) in batching.iterate_chunks(
+            seeds, np.full(runs, float(cfg.mc.init_noise)), np.arange(runs) == 0, params, scenario, config,
+            int(cfg.mc.chunk), devices=devices)]
+        metrics = jax.tree.map(lambda *x: np.concatenate(x), *out)
+        return run_rows(metrics, np.asarray(params.control_dt))
+
+    report = {}
+    for name, overrides, runs in json.loads(sys.argv[1]):
+        direct = rows(overrides + ["sim.nearest=direct"], runs, 1)
+        fast = rows(overrides + ["sim.nearest=matmul"], runs, 1)
+        sharded = rows(overrides + ["sim.nearest=matmul"], runs, 2)
+        pd.testing.assert_frame_equal(direct, fast, check_exact=True)
+        pd.testing.assert_frame_equal(fast, sharded, check_exact=True)
+        report[name] = direct.status.value_counts().to_dict()
+    print(json.dumps(report))
+""")
+
+
+def test_rollout_rows_equal_direct_search_and_any_device_count():
+    """Per-run rows of the pruned search equal the straightforward one's, bit for bit, and a chunk
+    split over 2 CPU devices equals one device (a fresh process: the device count is fixed when
+    JAX starts). FMA contraction is switched off here (``xla_cpu_max_isa=AVX``): with it on, XLA
+    contracts a * b + c differently depending on what it fuses, so two programs that compute the
+    same formulas in different fusions can differ in the last bit, and the dynamics amplify that.
+    """
+    cases = [["doorway", ["scenario=doorway", "mc.chunk=11"], 21],
+             ["forest", ["scenario=forest", "sim.steps=250", "mc.chunk=8"], 8]]
+    env = {**ENV, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()}
+    result = subprocess.run([sys.executable, "-c", EQUALITY_SCRIPT, json.dumps(cases)], capture_output=True,
+                            text=True, env=env, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    counts = json.loads(result.stdout.strip().splitlines()[-1])
+    assert sum(counts["doorway"].values()) == 21 and sum(counts["forest"].values()) == 8
+
+
+def test_bench_prints_a_table_and_json_and_fills_the_compile_cache(tmp_path):
+    cache = tmp_path / "cache"
+    result = subprocess.run([sys.executable, "-m", "lpjax.bench", "forest", "doorway-reference", "--runs", "3",
+                             "--chunk", "2", "--devices", "2", "sim.steps=5", "--compile-cache", str(cache)],
+                            capture_output=True, text=True, env=ENV, timeout=600)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.strip().splitlines()
+    row = json.loads(lines[-1])
+    for key in ("workload", "runs", "steps", "wall_s", "compile_s", "runs_per_s", "robot_steps_per_s",
+                "peak_rss_mb", "device", "jax_version", "jaxlib_version", "num_devices", "chunk"):
+        assert key in row, key
+    assert row["workload"] == "forest" and row["runs"] == 3 and row["steps"] == 5 and row["devices"] == 2
+    assert row["chunk"] == 2 and row["num_devices"] == 2 and sum(row["statuses"].values()) == 3
+    assert lines[0].split()[0] == "workload" and "forest" in lines[1]
+    if "Could not find 'fidelity/reference'" in result.stderr:  # the preset is not on this branch yet
+        assert "skipping doorway-reference" in result.stderr
+    assert any(cache.iterdir()), "the persistent compilation cache stayed empty"
+
+
+def test_bench_rejects_an_unknown_workload_in_one_line():
+    result = subprocess.run([sys.executable, "-m", "lpjax.bench", "nowhere", "--runs", "2"], capture_output=True,
+                            text=True, env=ENV, timeout=300)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "nowhere" in lines[0] and "doorway" in lines[0]
+
+
+def test_runtime_rejects_a_bad_device_count():
+    from lpjax import runtime
+
+    with pytest.raises(ValueError, match="mc.devices"):
+        runtime.configure(devices=-1)
