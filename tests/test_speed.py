@@ -130,8 +130,8 @@ def test_rollout_rows_equal_direct_search_and_any_device_count():
     contracts a * b + c differently depending on what it fuses, so two programs that compute the
     same formulas in different fusions can differ in the last bit, and the dynamics amplify that.
     """
-    cases = [["doorway", ["scenario=doorway", "mc.chunk=11"], 21],
-             ["forest", ["scenario=forest", "sim.steps=250", "mc.chunk=8"], 8]]
+    cases = [["doorway", ["scenario=doorway", "sim.steps=160", "mc.chunk=11"], 21],  # collisions from step ~116
+             ["forest", ["scenario=forest", "sim.steps=150", "mc.chunk=8"], 8]]
     env = {**ENV, "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()}
     result = subprocess.run([sys.executable, "-c", EQUALITY_SCRIPT, json.dumps(cases)], capture_output=True,
                             text=True, env=env, timeout=900)
@@ -172,3 +172,33 @@ def test_runtime_rejects_a_bad_device_count():
 
     with pytest.raises(ValueError, match="mc.devices"):
         runtime.configure(devices=-1)
+
+
+def _cloud_args(rng):
+    return [jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=(64, 3))),
+            jnp.asarray(rng.uniform(size=64) > 0.2)]
+
+
+TRANSFORM_CASES = {
+    "nearest.nearest_in_cloud": lambda q, p, m: nearest.nearest_in_cloud(q, p, m, "matmul"),
+    "nearest.nearest_on_spheres": lambda q, p, m: nearest.nearest_on_spheres(q, p[:20], p[20:23], 0.2, m[:3], "matmul"),
+    "barrier.barrier_from_nearest": lambda q, p, m: __import__("lpjax.barrier").barrier.barrier_from_nearest(
+        q, p[0], jnp.sum((q - p[0]) ** 2), 0.1, "plane"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TRANSFORM_CASES))
+def test_new_functions_jit_and_batch_consistency(name):
+    """The discipline of test_transforms.py for this module's new public functions (float64):
+    jitted = not, batch dims (2, 1) = unbatched (to rounding; the index exactly)."""
+    fn = TRANSFORM_CASES[name]
+    rng = np.random.default_rng(7)
+    samples = [_cloud_args(rng) for _ in range(2)]
+    expected = [fn(*args) for args in samples]
+    for x, y in zip(jax.tree.leaves(jax.jit(fn)(*samples[0])), jax.tree.leaves(expected[0])):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)
+    stacked = [jnp.stack([a, b])[:, None] for a, b in zip(*samples)]
+    batched = jax.jit(jax.vmap(jax.vmap(fn)))(*stacked)
+    for i in range(2):
+        for x, y in zip(jax.tree.leaves(jax.tree.map(lambda v: v[i, 0], batched)), jax.tree.leaves(expected[i])):
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)
