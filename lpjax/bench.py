@@ -12,7 +12,8 @@ workloads ran) with: workload, overrides, runs, steps, robots, chunk, devices, w
 included), compile_s (wall time spent tracing, lowering and compiling, from JAX's own timers;
 small on a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
 resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
-compile_cache.
+compile_cache, cpu_s (user + system CPU time of the process: on a shared machine a steadier
+measure of the work than wall time).
 """
 
 from __future__ import annotations
@@ -52,6 +53,11 @@ def _covered_seconds(intervals: list[tuple[float, float]]) -> float:
     return total
 
 
+def _cpu_seconds() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
+
+
 def peak_rss_mb() -> float:
     """Peak resident set size of this process [MiB] (``ru_maxrss`` is KiB on Linux)."""
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
@@ -85,11 +91,13 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     width = len(shard_devices(devices))
     counts = np.zeros(len(STATUS_NAMES), np.int64)  # only this is kept per chunk: memory does not grow with runs
     compile_before = len(_compile_intervals)
+    cpu_before = _cpu_seconds()
     started = time.perf_counter()
     for _, _, (metrics, _) in batching.iterate_chunks(seeds, noises, nominal, params, scenario, config,
                                                       int(cfg.mc.chunk), devices=devices):
         counts += np.bincount(metrics.status, minlength=len(STATUS_NAMES))
     wall = time.perf_counter() - started
+    cpu = _cpu_seconds() - cpu_before
     compile_s = _covered_seconds(_compile_intervals[compile_before:])
     device = jax.devices()[0]
     robot_steps = runs * config.steps * config.num_robots
@@ -106,6 +114,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "wall_s": round(wall, 3),
         "compile_s": round(compile_s, 3),
         "run_s": round(wall - compile_s, 3),
+        "cpu_s": round(cpu, 3),
         "runs_per_s": round(runs / wall, 2),
         "robot_steps_per_s": round(robot_steps / wall, 1),
         "peak_rss_mb": round(peak_rss_mb(), 1),
@@ -121,8 +130,8 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
 
 
 def format_table(rows: list[dict]) -> str:
-    columns = ("workload", "runs", "chunk", "devices", "wall_s", "compile_s", "runs_per_s", "robot_steps_per_s",
-               "peak_rss_mb", "device")
+    columns = ("workload", "runs", "chunk", "devices", "wall_s", "compile_s", "cpu_s", "runs_per_s",
+               "robot_steps_per_s", "peak_rss_mb", "device")
     cells = [[str(r[c]) for c in columns] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
     lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
