@@ -13,7 +13,7 @@ sim:
   control_dt: 0.02    # control period [s]; sub-step = control_dt / substeps
   order: sequential   # sequential (the paper's: robot i sees robots before it moved) | simultaneous
   dtype: float32      # float32 | float64
-  nearest: matmul     # nearest-point search: matmul (pruned by a matrix-product screen) | direct; equal results
+  nearest: matmul     # nearest-point search: matmul (matrix-product screen + exact recompute) | direct; same point
 
 plant:
   mass: 0.92          # [kg]
@@ -53,8 +53,8 @@ mc:
   runs: 255          # perturbed runs per grid point (the nominal run is added)
   seed: 0
   init_noise: 0.02   # [m] std of the start-position jitter (x, y)
-  chunk: 256         # runs per compiled batch (rounded up to a multiple of the devices)
-  devices: 0         # devices each chunk is split over: CPU cores exposed as JAX devices (GPUs on a GPU); 0 = all
-  compile_cache: ${oc.env:LPJAX_COMPILE_CACHE,'~/.cache/lpjax/jax'}  # persistent XLA compilation cache; null or '' = off
+  chunk: 256         # runs per compiled batch
+  devices: 0         # JAX devices a chunk is sharded over (0: all local devices)
+  compile_cache: ~/.cache/lpjax/jax-cache   # JAX persistent compilation cache (null: off)
 
 record: []           # run indices whose trajectories are kept and plotted

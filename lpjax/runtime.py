@@ -9,7 +9,7 @@ first thing). It
 - turns on JAX's persistent compilation cache (``jax_compilation_cache_dir``), so a sweep started as
   a separate process with the same static configuration loads its program instead of compiling it.
   Default location (``mc.compile_cache`` in ``conf/config.yaml``): ``$LPJAX_COMPILE_CACHE`` if set,
-  else ``~/.cache/lpjax/jax``; ``compile_cache=None`` or ``""`` turns it off.
+  else ``~/.cache/lpjax/jax-cache``; ``compile_cache=None`` or ``""`` turns it off.
 
 Config keys: ``mc.devices`` (int >= 0, 0 = all) and ``mc.compile_cache`` (path, or null / "" = off).
 """
@@ -35,8 +35,8 @@ class RuntimeSetup(NamedTuple):
 
 
 def default_cache_dir() -> str:
-    """``$LPJAX_COMPILE_CACHE``, else ``~/.cache/lpjax/jax`` (the default of ``mc.compile_cache``)."""
-    return os.path.expanduser(os.environ.get("LPJAX_COMPILE_CACHE") or os.path.join("~", ".cache", "lpjax", "jax"))
+    """``$LPJAX_COMPILE_CACHE``, else ``~/.cache/lpjax/jax-cache`` (the default of ``mc.compile_cache``)."""
+    return os.path.expanduser(os.environ.get("LPJAX_COMPILE_CACHE") or os.path.join("~", ".cache", "lpjax", "jax-cache"))
 
 
 def _backend_running() -> bool:
