@@ -60,17 +60,10 @@ class Nearest(NamedTuple):
     point: Array
 
 
-def scaled_offsets(scale: Array, table: Array) -> Array:
-    """scale * table, rounded on its own: the barrier stops XLA from contracting the product with a
-    later addition into an FMA in some fusions and not in others, so that every search (and
-    :func:`lpjax.rollout.perceived_cloud`) rounds c + r u the same way."""
-    return jax.lax.optimization_barrier(scale * table)
-
-
 def _points(table: Array, base: Array, scale: Array, affine: bool) -> Array:
     """Slot positions (S, M, 3): base[s] + scale * table[m] (affine) or the table itself (S = 1)."""
     if affine:
-        return base[:, None, :] + scaled_offsets(scale, table)[None]
+        return base[:, None, :] + scale * table[None]
     return table[None]
 
 
@@ -151,7 +144,7 @@ def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool
     unit = table_padded[slot]  # (C, K, B, 3)
     rows = jnp.arange(count)[:, None]
     if affine:
-        points = base[rows, group][:, :, None, :] + scaled_offsets(scale[:, None, None, None], unit)
+        points = base[rows, group][:, :, None, :] + scale[:, None, None, None] * unit
     else:
         points = unit
     diff = points - query[:, None, None, :]

@@ -130,7 +130,7 @@ class StepRecord(NamedTuple):
 def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array) -> PointCloud:
     """Robot ``robot``'s cloud: the static points, then each other present robot's sampled sphere."""
     num_robots = positions.shape[0]
-    sphere = positions[:, None, :] + nearest_lib.scaled_offsets(robot_radius, scenario.robot_sphere_unit)[None]
+    sphere = positions[:, None, :] + robot_radius * scenario.robot_sphere_unit[None]
     others = present & (jnp.arange(num_robots) != robot)
     points_per_robot = scenario.robot_sphere_unit.shape[0]
     robot_mask = jnp.repeat(others, points_per_robot, total_repeat_length=num_robots * points_per_robot)
@@ -143,7 +143,8 @@ def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Sc
 def perceived_nearest(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array,
                       search: str = "matmul") -> tuple[Array, Array, Array]:
     """Nearest point (3,) of robot ``robot``'s :func:`perceived_cloud`, its squared distance, and the
-    squared distance to the nearest static point -- bit-identical to searching the built cloud.
+    squared distance to the nearest static point: the slot a search of the built cloud picks (XLA may
+    contract c + r u into an FMA in one program and not the other, so bits can differ in the last place).
 
     ``search`` (static, :data:`lpjax.nearest.SEARCHES`): ``"matmul"`` screens the shared static
     table and robot-sphere pattern with one matrix product per batch (:mod:`lpjax.nearest`).
@@ -182,9 +183,6 @@ def robot_command(
         else:  # the same nearest point, searched in the shared tables without building the cloud
             point, nearest_d2, static_d2 = perceived_nearest(robot, states.position, present, scenario,
                                                              params.robot_radius, config.nearest)
-        # XLA contracts a * b + c into FMAs differently depending on what it fuses; the barrier keeps
-        # the code after the search the same whichever search ran, so results stay bit-identical
-        point, nearest_d2, static_d2 = jax.lax.optimization_barrier((point, nearest_d2, static_d2))
         barrier = barrier_lib.barrier_from_nearest(state.position, point, nearest_d2, params.delta, config.hessian)
         static_clearance = jnp.sqrt(static_d2)
     else:
