@@ -4,10 +4,19 @@ A batch is ``B`` runs of one static group: start positions (B, k, 3) and a :clas
 whose leaves have a leading axis B (different grid points simply stack their parameters). The
 batch is cut into chunks of ``chunk`` runs; the last chunk is padded (by repeating its last run)
 so that every chunk has the same shape and the program compiles once.
+
+With several devices (:func:`lpjax.runtime.shard_devices`: the CPU cores exposed as devices, or
+the GPUs) each chunk's runs are split evenly over them: every device runs the same single-device
+program on its share, all dispatched before any is waited for, with no communication. A run's
+result does not depend on the batch it is in, so results do not depend on the device count
+either. (An SPMD program -- ``shard_map`` or sharded ``jit`` -- was measured here to round some
+operations differently from the single-device one.) The chunk is rounded up to a multiple of the
+device count.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 from typing import Callable, Iterator
 
@@ -16,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from lpjax.rollout import SimConfig, SimParams, rollout
+from lpjax.runtime import shard_devices
 from lpjax.scenario import Scenario, initial_positions
 
 #: Counts how often the batched rollout is traced (a sweep over dynamic keys traces once).
@@ -27,6 +37,7 @@ def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams
     """Run a chunk: seeds (C,) uint32, noises (C,), nominal (C,) bool, params with leading axis C.
 
     Returns the per-run metrics (and records when ``config.record``), leaves with leading axis C.
+    The program runs on the device its inputs are on.
     """
     TRACE_COUNT["rollout"] += 1
 
@@ -47,21 +58,41 @@ def iterate_chunks(
     config: SimConfig,
     chunk: int,
     progress: Callable[[int], None] | None = None,
+    devices: int | None = None,
 ) -> Iterator[tuple[int, int, object]]:
-    """Yield ``(start, stop, outputs)`` per chunk (outputs as numpy, padding dropped)."""
+    """Yield ``(start, stop, outputs)`` per chunk (outputs as numpy, padding dropped).
+
+    ``devices``: how many devices to split each chunk over (None: as configured by
+    :func:`lpjax.runtime.configure`, all by default; 0: all). Only one chunk's outputs are held
+    at a time; what the caller keeps is up to it.
+    """
     total = len(seeds)
+    targets = shard_devices(devices)
+    width = len(targets)
     chunk = max(1, min(chunk, total))
-    for start in range(0, total, chunk):
-        stop = min(start + chunk, total)
+    chunk = -(-chunk // width) * width  # every device gets the same number of runs
+    share = chunk // width
+    step = min(chunk, total)
+    placed_scenario = {}
+    for start in range(0, total, step):
+        stop = min(start + step, total)
         index = np.arange(start, start + chunk).clip(max=total - 1)  # pad with the last run
-        out = simulate_chunk(
-            jnp.asarray(seeds[index]),
-            jnp.asarray(noises[index]),
-            jnp.asarray(nominal[index]),
-            scenario,
-            jax.tree.map(lambda x: x[index], params),
-            config,
-        )
+        host = (seeds[index], noises[index], nominal[index], jax.tree.map(lambda x: np.asarray(x)[index], params))
+        def dispatch(i):
+            device = targets[i]
+            part = jax.device_put(jax.tree.map(lambda x: x[i * share:(i + 1) * share], host), device)
+            if device not in placed_scenario:
+                placed_scenario[device] = jax.device_put(scenario, device)
+            return simulate_chunk(part[0], part[1], part[2], placed_scenario[device], part[3], config)
+
+        # every device's share is dispatched before any is waited for, so they run at the same time;
+        # from threads, so that the first chunk's per-device compilations overlap too
+        if width == 1:
+            pending = [dispatch(0)]
+        else:
+            with concurrent.futures.ThreadPoolExecutor(width) as pool:
+                pending = list(pool.map(dispatch, range(width)))
+        out = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x]), *pending)
         out = jax.tree.map(lambda x: np.asarray(x)[: stop - start], out)
         if progress is not None:
             progress(stop - start)

@@ -72,6 +72,7 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         perturbation=str(cfg.fidelity.perturbation),
         yielding_robot=str(cfg.fidelity.yielding_robot),
         stop_at_collision=bool(cfg.fidelity.stop_at_collision),
+        nearest=str(cfg.sim.get("nearest", "matmul")),
     )
 
 

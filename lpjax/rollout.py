@@ -28,6 +28,7 @@ from jax import Array
 
 from lpjax import barrier as barrier_lib
 from lpjax import metrics as metrics_lib
+from lpjax import nearest as nearest_lib
 from lpjax.cloud import PointCloud
 from lpjax.liveness import (
     deadlock_flag,
@@ -70,6 +71,7 @@ class SimConfig:
     perturbation: str = "speed_reference"
     yielding_robot: str = "slower"
     stop_at_collision: bool = True
+    nearest: str = "matmul"
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -85,6 +87,8 @@ class SimConfig:
         ):
             if value not in allowed:
                 raise ValueError(f"{key}: {value!r} is not one of {allowed}")
+        if self.nearest not in nearest_lib.SEARCHES:
+            raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
 
 
 class SimParams(NamedTuple):
@@ -176,6 +180,28 @@ def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Sc
     )
 
 
+def perceived_nearest(robot: Array, query: Array, positions: Array, present: Array, scenario: Scenario,
+                      robot_radius: Array, search: str = "matmul") -> tuple[Array, Array, Array]:
+    """Nearest point (3,) of robot ``robot``'s :func:`perceived_cloud`, its squared distance, and the
+    squared distance to the nearest static point: the slot a search of the built cloud picks (XLA may
+    contract c + r u into an FMA in one program and not the other, so bits can differ in the last place).
+
+    ``search`` (static, :data:`lpjax.nearest.SEARCHES`): ``"matmul"`` screens the shared static
+    table and robot-sphere pattern with one matrix product per batch (:mod:`lpjax.nearest`).
+    ``query`` (3,): the robot's own position; ``positions`` (k, 3): where it sees the robots.
+    """
+    static = nearest_lib.nearest_in_cloud(query, scenario.static_cloud.points, scenario.static_cloud.mask, search)
+    others = present & (jnp.arange(positions.shape[0]) != robot)
+    robots = nearest_lib.nearest_on_spheres(query, scenario.robot_sphere_unit, positions, robot_radius, others, search)
+    # the cloud lists the static points first: a tie goes to the static point
+    use_robot = robots.squared_distance < static.squared_distance
+    point = jnp.where(use_robot, robots.point, static.point)
+    empty = ~(jnp.any(scenario.static_cloud.mask) | jnp.any(others))
+    point = jnp.where(empty, query, point)
+    d2 = jnp.where(use_robot, robots.squared_distance, static.squared_distance)
+    return point, d2, static.squared_distance
+
+
 def robot_command(
     robot: Array,
     state: QuadState,
@@ -195,15 +221,23 @@ def robot_command(
     shared clock at its turn and ``stale_start`` (3,): its position one step earlier (both only
     used by the rebuilt cosine reference).
     """
-    cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
-    # one distance pass serves the barrier and the static clearance (static points come first)
-    d2 = barrier_lib.squared_distances(state.position, cloud)
     if config.derivatives == "analytic":
-        barrier = barrier_lib.barrier_analytic(state.position, cloud, params.delta, config.hessian, d2)
+        if config.nearest == "direct":
+            cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
+            # one distance pass serves the barrier and the static clearance (static points come first)
+            d2 = barrier_lib.squared_distances(state.position, cloud)
+            point, nearest_d2 = barrier_lib.nearest_point(state.position, cloud, d2)
+            static_d2 = jnp.min(d2[: scenario.static_cloud.points.shape[0]])
+        else:  # the same nearest point, searched in the shared tables without building the cloud
+            point, nearest_d2, static_d2 = perceived_nearest(robot, state.position, view_positions, present,
+                                                             scenario, params.robot_radius, config.nearest)
+        barrier = barrier_lib.barrier_from_nearest(state.position, point, nearest_d2, params.delta, config.hessian)
+        static_clearance = jnp.sqrt(static_d2)
     else:
+        cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
+        d2 = barrier_lib.squared_distances(state.position, cloud)
         barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta, d2)
-    num_static = scenario.static_cloud.points.shape[0]
-    static_clearance = jnp.sqrt(jnp.min(d2[:num_static]))
+        static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
     plant = params.plant
     goal = scenario.goals[robot]

@@ -332,8 +332,11 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     manifest = sweep_manifest(points, configs, grid_keys, plans)
     store = ChunkStore(output_dir, manifest)
     store.open()
-    # nothing above starts JAX's backend: device and compile-cache set-up (mc.devices,
-    # mc.compile_cache) belongs here, before the first computation below
+    # nothing above starts JAX's backend: set up devices and the compile cache (mc.devices,
+    # mc.compile_cache) before the first computation below
+    from lpjax.runtime import configure_from_config
+
+    configure_from_config(configs[0][0])
     try:
         total_runs = sum(len(plan.run) for plan in plans)
         frames, timings, records = [], [], []
