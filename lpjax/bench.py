@@ -7,8 +7,8 @@ devices :func:`lpjax.runtime.configure` set up. A workload is a list of Hydra ov
 (:data:`WORKLOADS`); extra ``key=value`` arguments are added to every workload (e.g.
 ``sim.nearest=direct`` for the straightforward search).
 
-Prints one table row per workload and, as the last line, one JSON object (a list when several
-workloads ran) with: workload, overrides, runs, steps, robots, chunk, devices, wall_s (compile
+Prints one table row per workload, then one JSON object per workload, one per line (the last
+line is the last workload's object) with: workload, overrides, runs, steps, robots, chunk, devices, wall_s (compile
 included), compile_s (wall time spent tracing, lowering and compiling, from JAX's own timers;
 small on a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
 resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
@@ -182,7 +182,8 @@ def main(argv: list[str] | None = None) -> int:
         print("lpjax.bench: error: no workload ran", file=sys.stderr)
         return 2
     print(format_table(rows))
-    print(json.dumps(rows[0] if len(rows) == 1 else rows))
+    for row in rows:  # one JSON object per workload, one per line: the last line is an object
+        print(json.dumps(row))
     return 0
 
 

@@ -147,7 +147,11 @@ def test_bench_prints_a_table_and_json_and_fills_the_compile_cache(tmp_path):
                             capture_output=True, text=True, env=ENV, timeout=600)
     assert result.returncode == 0, result.stderr
     lines = result.stdout.strip().splitlines()
-    row = json.loads(lines[-1])
+    objects = [json.loads(line) for line in lines if line.startswith("{")]
+    assert lines[-1].startswith("{") and all(isinstance(o, dict) for o in objects)
+    row = objects[0]
+    if len(objects) == 2:  # the reference preset ran too
+        assert objects[1]["workload"] == "doorway-reference" and objects[1]["runs"] == 3
     for key in ("workload", "runs", "steps", "wall_s", "compile_s", "runs_per_s", "robot_steps_per_s",
                 "peak_rss_mb", "device", "jax_version", "jaxlib_version", "num_devices", "chunk"):
         assert key in row, key
