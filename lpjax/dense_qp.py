@@ -1,0 +1,204 @@
+"""A dense convex QP with inequality constraints, solved by a fixed-iteration interior-point method.
+
+    x* = argmin_x  1/2 x^T H x + g^T x   s.t.  C x <= d          H (n, n) PSD, C (m, n), d (m,)
+
+Primal-dual interior point with Mehrotra's predictor-corrector (Nocedal & Wright, Numerical
+Optimization, 2nd ed., s16.6): slacks s = d - C x > 0 and multipliers z > 0 follow the central
+path s o z = sigma mu; each iteration solves the reduced Newton system
+
+    (H + C^T diag(z / s) C) dx = rhs
+
+once by Cholesky and reuses the factor for the predictor and the corrector. The iteration count
+is static (``iterations``) so that a vmapped batch stays in lockstep; a problem that meets the
+tolerance is frozen there (later iterations leave it unchanged), which keeps the converged
+iterate exact and NaN-free while the rest of the batch goes on.
+
+Rows of C are scaled to unit norm inside (the feasible set and x* are unchanged; the returned
+multipliers are those of the rows as given). ``mask`` drops rows (a dropped row is replaced by
+the trivially satisfied 0 . x <= 1). Status after the last iteration:
+
+- ``SOLVED``: relative primal and dual residuals and the complementarity below ``tolerance``;
+- ``PRIMAL_INFEASIBLE``: not solved, and the scaled multipliers z / |z|_1 are a Farkas
+  certificate (C^T z ~ 0, d^T z < 0) to ``infeasibility_tolerance``;
+- ``MAX_ITERATIONS``: neither (e.g. too few iterations, or an unbounded problem);
+- ``NON_FINITE``: a step was not finite (the last finite iterate is returned, flagged).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+SOLVED = 0
+MAX_ITERATIONS = 1
+PRIMAL_INFEASIBLE = 2
+NON_FINITE = 3
+STATUS_NAMES = ("solved", "max_iterations", "primal_infeasible", "non_finite")
+
+# fraction of the distance to the boundary s, z > 0 that a step may cover
+_STEP_TO_BOUNDARY = 0.99
+
+
+class QPSolution(NamedTuple):
+    """solution x (n,); multipliers z (m,) >= 0 of C x <= d (zero on masked rows); status () int
+    (see the module doc); iterations () int: iterations taken before the problem froze (the
+    static count if it never did); primal_residual, dual_residual, complementarity (): the
+    final relative residuals of the scaled problem."""
+
+    solution: Array
+    multipliers: Array
+    status: Array
+    iterations: Array
+    primal_residual: Array
+    dual_residual: Array
+    complementarity: Array
+
+
+class _Iterate(NamedTuple):
+    x: Array
+    s: Array
+    z: Array
+    done: Array
+    failed: Array
+    iterations: Array
+
+
+def default_tolerance(dtype) -> float:
+    """Relative residual tolerance: 1e-10 in float64, about 1e-5 in float32 (100 eps, at least 1e-10)."""
+    return max(1e-10, 100.0 * float(jnp.finfo(dtype).eps))
+
+
+def _max_step(value: Array, step: Array) -> Array:
+    """Largest alpha in [0, 1] with value + alpha * step >= 0 (value > 0)."""
+    ratio = jnp.where(step < 0, -value / jnp.where(step < 0, step, -1.0), jnp.inf)
+    return jnp.minimum(1.0, jnp.min(ratio, initial=jnp.inf))
+
+
+def _residuals(h, g, c, d, it: _Iterate):
+    """Dual r_d = Hx + g + C^T z, primal r_p = Cx + s - d, and their relative sizes and mu."""
+    hx = h @ it.x
+    ctz = c.T @ it.z
+    cx = c @ it.x
+    r_dual = hx + g + ctz
+    r_primal = cx + it.s - d
+    dual_scale = 1.0 + jnp.maximum(jnp.maximum(jnp.max(jnp.abs(hx)), jnp.max(jnp.abs(g))), jnp.max(jnp.abs(ctz)))
+    primal_scale = 1.0 + jnp.maximum(jnp.max(jnp.abs(cx)), jnp.max(jnp.abs(d)))
+    mu = jnp.mean(it.s * it.z)
+    objective_scale = 1.0 + jnp.abs(it.x @ (0.5 * hx + g))
+    return (
+        r_dual,
+        r_primal,
+        jnp.max(jnp.abs(r_primal)) / primal_scale,
+        jnp.max(jnp.abs(r_dual)) / dual_scale,
+        mu / objective_scale,
+        mu,
+    )
+
+
+def solve_qp(
+    hessian: Array,
+    linear: Array,
+    constraint_matrix: Array,
+    constraint_bound: Array,
+    mask: Array | None = None,
+    *,
+    iterations: int = 30,
+    tolerance: float | None = None,
+    infeasibility_tolerance: float = 1e-6,
+) -> QPSolution:
+    """Solve min 1/2 x^T H x + g^T x s.t. C x <= d. Shapes H (n, n), g (n,), C (m, n), d (m,),
+    mask (m,) bool (True: the row counts). ``iterations`` (static): IPM iterations;
+    ``tolerance``: relative residual tolerance (default :func:`default_tolerance`)."""
+    h = jnp.asarray(hessian)
+    dtype = h.dtype
+    g = jnp.asarray(linear, dtype)
+    c = jnp.asarray(constraint_matrix, dtype)
+    d = jnp.asarray(constraint_bound, dtype)
+    n, m = h.shape[0], c.shape[0]
+    tol = default_tolerance(dtype) if tolerance is None else tolerance
+    if mask is None:
+        mask = jnp.ones((m,), bool)
+
+    # unit-norm rows; dropped rows and rows without any x-dependence (whose d is >= 0)
+    # become 0 . x <= 1, which the slack s = 1 satisfies with z -> 0
+    row_norm = jnp.linalg.norm(c, axis=1)
+    tiny = jnp.finfo(dtype).tiny ** 0.5
+    usable = mask & (row_norm > tiny)
+    scale = jnp.where(usable, 1.0 / jnp.where(usable, row_norm, 1.0), 1.0)
+    c = jnp.where(mask[:, None], c * scale[:, None], 0.0)
+    d = jnp.where(mask, d * scale, 1.0)
+    # a zero row with d < 0 stays (it is infeasible and the certificate will say so)
+    d = jnp.where(mask & ~usable & (d >= 0), 1.0, d)
+
+    eye = jnp.eye(n, dtype=dtype)
+    h_scale = 1.0 + jnp.max(jnp.abs(h))
+    # a tiny proximal term keeps the reduced matrix positive definite for PSD H and rank-deficient
+    # C; it only changes the Newton direction, never the residuals that define the solution
+    regularization = 1e3 * jnp.finfo(dtype).eps * h_scale
+
+    # start: the minimiser of 1/2 x^T H x + g^T x + 1/2 |C x - d|^2, slacks and multipliers
+    # pushed to at least 1 (rows have unit norm, so 1 is on the scale of x)
+    x0 = jnp.linalg.solve(h + c.T @ c + regularization * eye, -g + c.T @ d)
+    s0 = jnp.maximum(d - c @ x0, 1.0)
+    z0 = jnp.ones((m,), dtype)
+    start = _Iterate(x0, s0, z0, jnp.asarray(False), jnp.asarray(False), jnp.asarray(0, jnp.int32))
+
+    def newton(factor, w, s, r_dual, r_primal, r_complementarity):
+        """Direction for  H dx + C^T dz = -r_d,  C dx + ds = -r_p,  Z ds + S dz = -r_c."""
+        rhs = -r_dual + c.T @ ((r_complementarity - w * s * r_primal) / s)
+        dx = jax.scipy.linalg.cho_solve(factor, rhs)
+        c_dx = c @ dx
+        dz = w * (c_dx + r_primal) - r_complementarity / s
+        ds = -r_primal - c_dx
+        return dx, ds, dz
+
+    def step(_, it: _Iterate) -> _Iterate:
+        r_dual, r_primal, primal_rel, dual_rel, mu_rel, mu = _residuals(h, g, c, d, it)
+        converged = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < tol)
+        w = it.z / it.s
+        reduced = h + (c.T * w) @ c + regularization * eye
+        factor = jax.scipy.linalg.cho_factor(reduced, lower=True)
+        # predictor (affine scaling): aim at s o z = 0
+        dx_a, ds_a, dz_a = newton(factor, w, it.s, r_dual, r_primal, it.s * it.z)
+        alpha_a = jnp.minimum(_max_step(it.s, ds_a), _max_step(it.z, dz_a))
+        mu_affine = jnp.mean((it.s + alpha_a * ds_a) * (it.z + alpha_a * dz_a))
+        sigma = jnp.clip((mu_affine / mu) ** 3, 0.0, 1.0)
+        # corrector: centring sigma mu and the second-order term ds_a o dz_a
+        dx, ds, dz = newton(factor, w, it.s, r_dual, r_primal, it.s * it.z + ds_a * dz_a - sigma * mu)
+        alpha = _STEP_TO_BOUNDARY * jnp.minimum(_max_step(it.s, ds), _max_step(it.z, dz))
+        proposal = _Iterate(
+            it.x + alpha * dx, it.s + alpha * ds, it.z + alpha * dz, it.done, it.failed, it.iterations + 1
+        )
+        finite = jnp.all(jnp.isfinite(proposal.x)) & jnp.all(jnp.isfinite(proposal.s)) & jnp.all(
+            jnp.isfinite(proposal.z)
+        )
+        finite = finite & jnp.all(proposal.s > 0) & jnp.all(proposal.z > 0)
+        frozen = it.done | converged | ~finite
+        new = jax.tree.map(lambda old, prop: jnp.where(frozen, old, prop), it, proposal)
+        return new._replace(done=frozen, failed=it.failed | (~it.done & ~converged & ~finite))
+
+    final = jax.lax.fori_loop(0, iterations, step, start)
+    _, _, primal_rel, dual_rel, mu_rel, _ = _residuals(h, g, c, d, final)
+    solved = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < tol)
+    finite = ~final.failed & jnp.all(jnp.isfinite(final.x)) & jnp.all(jnp.isfinite(final.z))
+    # Farkas: z >= 0 with C^T z = 0 and d^T z < 0 proves C x <= d empty
+    z_unit = final.z / jnp.sum(final.z)
+    certificate = (jnp.max(jnp.abs(c.T @ z_unit)) < infeasibility_tolerance) & (d @ z_unit < -infeasibility_tolerance)
+    status = jnp.where(
+        ~finite,
+        NON_FINITE,
+        jnp.where(solved, SOLVED, jnp.where(certificate, PRIMAL_INFEASIBLE, MAX_ITERATIONS)),
+    ).astype(jnp.int32)
+    multipliers = jnp.where(mask, final.z * scale, 0.0)
+    return QPSolution(
+        solution=final.x,
+        multipliers=multipliers,
+        status=status,
+        iterations=final.iterations,
+        primal_residual=primal_rel,
+        dual_residual=dual_rel,
+        complementarity=mu_rel,
+    )
