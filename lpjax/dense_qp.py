@@ -67,8 +67,8 @@ class _Iterate(NamedTuple):
 
 
 def default_tolerance(dtype) -> float:
-    """Relative residual tolerance: 1e-10 in float64, about 1e-5 in float32 (100 eps, at least 1e-10)."""
-    return max(1e-10, 100.0 * float(jnp.finfo(dtype).eps))
+    """Relative residual tolerance: 1e-12 in float64, about 1e-5 in float32 (100 eps, at least 1e-12)."""
+    return max(1e-12, 100.0 * float(jnp.finfo(dtype).eps))
 
 
 def _max_step(value: Array, step: Array) -> Array:
@@ -86,15 +86,15 @@ def _residuals(h, g, c, d, it: _Iterate):
     r_primal = cx + it.s - d
     dual_scale = 1.0 + jnp.maximum(jnp.maximum(jnp.max(jnp.abs(hx)), jnp.max(jnp.abs(g))), jnp.max(jnp.abs(ctz)))
     primal_scale = 1.0 + jnp.maximum(jnp.max(jnp.abs(cx)), jnp.max(jnp.abs(d)))
-    mu = jnp.mean(it.s * it.z)
+    gap = jnp.sum(it.s * it.z)  # the duality gap when the residuals vanish
     objective_scale = 1.0 + jnp.abs(it.x @ (0.5 * hx + g))
     return (
         r_dual,
         r_primal,
         jnp.max(jnp.abs(r_primal)) / primal_scale,
         jnp.max(jnp.abs(r_dual)) / dual_scale,
-        mu / objective_scale,
-        mu,
+        gap / objective_scale,
+        gap / it.s.shape[0],
     )
 
 
@@ -133,11 +133,17 @@ def solve_qp(
     # a zero row with d < 0 stays (it is infeasible and the certificate will say so)
     d = jnp.where(mask & ~usable & (d >= 0), 1.0, d)
 
+    # the cost scaled to O(1) (x* unchanged; multipliers scaled back on return)
+    cost_scale = jnp.maximum(1.0, jnp.maximum(jnp.max(jnp.abs(h)), jnp.max(jnp.abs(g))))
+    h = h / cost_scale
+    g = g / cost_scale
+
     eye = jnp.eye(n, dtype=dtype)
     h_scale = 1.0 + jnp.max(jnp.abs(h))
     # a tiny proximal term keeps the reduced matrix positive definite for PSD H and rank-deficient
     # C; it only changes the Newton direction, never the residuals that define the solution
     regularization = 1e3 * jnp.finfo(dtype).eps * h_scale
+    weight_cap = 1e-2 / float(jnp.finfo(dtype).eps)
 
     # start: the minimiser of 1/2 x^T H x + g^T x + 1/2 |C x - d|^2, slacks and multipliers
     # pushed to at least 1 (rows have unit norm, so 1 is on the scale of x)
@@ -158,7 +164,9 @@ def solve_qp(
     def step(_, it: _Iterate) -> _Iterate:
         r_dual, r_primal, primal_rel, dual_rel, mu_rel, mu = _residuals(h, g, c, d, it)
         converged = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < tol)
-        w = it.z / it.s
+        # z / s of the active rows grows without bound; capped, the Cholesky factor stays
+        # finite near the solution (the direction is then slightly inexact, the residuals not)
+        w = jnp.minimum(it.z / it.s, weight_cap)
         reduced = h + (c.T * w) @ c + regularization * eye
         factor = jax.scipy.linalg.cho_factor(reduced, lower=True)
         # predictor (affine scaling): aim at s o z = 0
@@ -192,7 +200,7 @@ def solve_qp(
         NON_FINITE,
         jnp.where(solved, SOLVED, jnp.where(certificate, PRIMAL_INFEASIBLE, MAX_ITERATIONS)),
     ).astype(jnp.int32)
-    multipliers = jnp.where(mask, final.z * scale, 0.0)
+    multipliers = jnp.where(mask, final.z * scale * cost_scale, 0.0)
     return QPSolution(
         solution=final.x,
         multipliers=multipliers,
