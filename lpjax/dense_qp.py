@@ -17,7 +17,8 @@ Rows of C are scaled to unit norm inside (the feasible set and x* are unchanged;
 multipliers are those of the rows as given). ``mask`` drops rows (a dropped row is replaced by
 the trivially satisfied 0 . x <= 1). Status after the last iteration:
 
-- ``SOLVED``: relative primal and dual residuals and the complementarity below ``tolerance``;
+- ``SOLVED``: relative primal and dual residuals below ``tolerance`` and the relative duality
+  gap s^T z below ``gap_tolerance``;
 - ``PRIMAL_INFEASIBLE``: not solved, and the scaled multipliers z / |z|_1 are a Farkas
   certificate (C^T z ~ 0, d^T z < 0) to ``infeasibility_tolerance``;
 - ``MAX_ITERATIONS``: neither (e.g. too few iterations, or an unbounded problem);
@@ -40,6 +41,8 @@ STATUS_NAMES = ("solved", "max_iterations", "primal_infeasible", "non_finite")
 
 # fraction of the distance to the boundary s, z > 0 that a step may cover
 _STEP_TO_BOUNDARY = 0.99
+# method-of-multipliers iterations of the final polish
+_POLISH_ITERATIONS = 4
 
 
 class QPSolution(NamedTuple):
@@ -67,8 +70,15 @@ class _Iterate(NamedTuple):
 
 
 def default_tolerance(dtype) -> float:
-    """Relative residual tolerance: 1e-12 in float64, about 1e-5 in float32 (100 eps, at least 1e-12)."""
-    return max(1e-12, 100.0 * float(jnp.finfo(dtype).eps))
+    """Relative primal/dual residual tolerance: 1e-10 in float64, about 1e-4 in float32."""
+    return max(1e-10, 1e3 * float(jnp.finfo(dtype).eps))
+
+
+def default_gap_tolerance(dtype) -> float:
+    """Relative duality-gap tolerance: 1e-12 in float64, about 1e-6 in float32. Tighter than the
+    residuals: a weakly active row (small multiplier) keeps a slack of gap / multiplier, which
+    is what the solution's accuracy depends on."""
+    return max(1e-12, 10.0 * float(jnp.finfo(dtype).eps))
 
 
 def _max_step(value: Array, step: Array) -> Array:
@@ -107,11 +117,13 @@ def solve_qp(
     *,
     iterations: int = 30,
     tolerance: float | None = None,
+    gap_tolerance: float | None = None,
     infeasibility_tolerance: float = 1e-6,
 ) -> QPSolution:
     """Solve min 1/2 x^T H x + g^T x s.t. C x <= d. Shapes H (n, n), g (n,), C (m, n), d (m,),
     mask (m,) bool (True: the row counts). ``iterations`` (static): IPM iterations;
-    ``tolerance``: relative residual tolerance (default :func:`default_tolerance`)."""
+    ``tolerance``, ``gap_tolerance``: relative residual and duality-gap tolerances (defaults
+    :func:`default_tolerance`, :func:`default_gap_tolerance`)."""
     h = jnp.asarray(hessian)
     dtype = h.dtype
     g = jnp.asarray(linear, dtype)
@@ -119,6 +131,7 @@ def solve_qp(
     d = jnp.asarray(constraint_bound, dtype)
     n, m = h.shape[0], c.shape[0]
     tol = default_tolerance(dtype) if tolerance is None else tolerance
+    gap_tol = default_gap_tolerance(dtype) if gap_tolerance is None else gap_tolerance
     if mask is None:
         mask = jnp.ones((m,), bool)
 
@@ -163,7 +176,7 @@ def solve_qp(
 
     def step(_, it: _Iterate) -> _Iterate:
         r_dual, r_primal, primal_rel, dual_rel, mu_rel, mu = _residuals(h, g, c, d, it)
-        converged = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < tol)
+        converged = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < gap_tol)
         # z / s of the active rows grows without bound; capped, the Cholesky factor stays
         # finite near the solution (the direction is then slightly inexact, the residuals not)
         w = jnp.minimum(it.z / it.s, weight_cap)
@@ -190,7 +203,40 @@ def solve_qp(
 
     final = jax.lax.fori_loop(0, iterations, step, start)
     _, _, primal_rel, dual_rel, mu_rel, _ = _residuals(h, g, c, d, final)
-    solved = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < tol)
+    solved = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < gap_tol)
+
+    # polish: guess the active set (s < z), solve the equality-constrained QP on it by the
+    # method of multipliers started at the interior-point multipliers, and keep the result only
+    # if it passes the KKT test (feasible, multipliers >= 0, stationary; complementarity holds
+    # by construction). This removes the last interior-point offset of weakly active rows.
+    active = mask & (final.s < final.z)
+    penalty = 1e3
+    polish_factor = jax.scipy.linalg.cho_factor(h + penalty * (c.T * active) @ c + regularization * eye, lower=True)
+    polished_x, polished_z = final.x, jnp.where(active, final.z, 0.0)
+    for _ in range(_POLISH_ITERATIONS):
+        rhs = -g - c.T @ polished_z + penalty * c.T @ jnp.where(active, d, 0.0)
+        polished_x = jax.scipy.linalg.cho_solve(polish_factor, rhs)
+        polished_z = jnp.where(active, polished_z + penalty * (c @ polished_x - d), 0.0)
+    hx = h @ polished_x
+    dual_scale = 1.0 + jnp.maximum(jnp.max(jnp.abs(hx)), jnp.max(jnp.abs(g)))
+    polished_dual = jnp.max(jnp.abs(hx + g + c.T @ polished_z)) / dual_scale
+    primal_scale = 1.0 + jnp.maximum(jnp.max(jnp.abs(c @ polished_x)), jnp.max(jnp.abs(d)))
+    polished_primal = jnp.max(jnp.where(mask, c @ polished_x - d, 0.0)) / primal_scale
+    polished_ok = (
+        (polished_primal < tol)
+        & (polished_dual < tol)
+        & (jnp.min(polished_z) > -tol * (1.0 + jnp.max(jnp.abs(polished_z))))
+        & jnp.all(jnp.isfinite(polished_x))
+        & jnp.all(jnp.isfinite(polished_z))
+    )
+    use_polish = polished_ok & ~final.failed
+    final = final._replace(
+        x=jnp.where(use_polish, polished_x, final.x), z=jnp.where(use_polish, jnp.maximum(polished_z, 0.0), final.z)
+    )
+    solved = solved | use_polish
+    primal_rel = jnp.where(use_polish, jnp.maximum(polished_primal, 0.0), primal_rel)
+    dual_rel = jnp.where(use_polish, polished_dual, dual_rel)
+    mu_rel = jnp.where(use_polish, 0.0, mu_rel)
     finite = ~final.failed & jnp.all(jnp.isfinite(final.x)) & jnp.all(jnp.isfinite(final.z))
     # Farkas: z >= 0 with C^T z = 0 and d^T z < 0 proves C x <= d empty
     z_unit = final.z / jnp.sum(final.z)

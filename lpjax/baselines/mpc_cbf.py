@@ -72,7 +72,7 @@ class MPCConfig:
 
     horizon: int = 8
     sqp_iterations: int = 3
-    qp_iterations: int = 30
+    qp_iterations: int = 20
 
     def __post_init__(self):
         for key, value, low in (
