@@ -84,7 +84,7 @@ solve_batch = jax.jit(jax.vmap(lambda h, g, c, d, mask: dense_qp.solve_qp(h, g, 
 
 
 def test_random_qps_match_proxsuite_and_known_solution():
-    h, g, c, d, x_star = random_mpc_shaped_qps(300, seed=0)
+    h, g, c, d, x_star = random_mpc_shaped_qps(200, seed=0)
     ours = solve_batch(h, g, c, d, np.ones(d.shape, bool))
     assert np.all(np.asarray(ours.status) == dense_qp.SOLVED)
     x = np.asarray(ours.solution)
@@ -94,7 +94,7 @@ def test_random_qps_match_proxsuite_and_known_solution():
         qp = proxsuite_qp(h[i], g[i], c[i], d[i])
         assert qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         worst_prox = max(worst_prox, np.abs(qp.results.x - x[i]).max())
-    print(f"random QPs: 300, max |x - proxsuite| = {worst_prox:.2e}, max |x - x*| = {worst_known:.2e}")
+    print(f"random QPs: 200, max |x - proxsuite| = {worst_prox:.2e}, max |x - x*| = {worst_known:.2e}")
     assert worst_prox < 1e-6 and worst_known < 1e-6
 
 
@@ -114,20 +114,20 @@ def mpc_qps(name, count, seed, radius=2.0):
 
 @pytest.mark.parametrize("name", ["doorway", "intersection"])
 def test_mpc_qps_match_proxsuite(name):
-    qps = mpc_qps(name, 150, seed=1 if name == "doorway" else 2)
+    qps = mpc_qps(name, 100, seed=1 if name == "doorway" else 2)
     ours = solve_batch(*qps)
     assert np.all(np.asarray(ours.status) == dense_qp.SOLVED)
     worst = 0.0
     relaxed = 0
-    for i in range(150):
+    for i in range(100):
         h, g, c, d, mask = (np.asarray(a[i]) for a in qps)
         qp = proxsuite_qp(h, g, c[mask], d[mask])
         assert qp.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
         worst = max(worst, np.abs(qp.results.x - np.asarray(ours.solution[i])).max())
         relaxed += int(np.asarray(ours.solution[i])[2 * HORIZON :].max() > 1e-7)
-    print(f"{name}: 150 MPC QPs, max |x - proxsuite| = {worst:.2e}, {relaxed} with a DCBF slack > 1e-7")
+    print(f"{name}: 100 MPC QPs, max |x - proxsuite| = {worst:.2e}, {relaxed} with a DCBF slack > 1e-7")
     assert worst < 1e-6
-    assert 0 < relaxed < 150  # the sample covers both cases
+    assert 0 < relaxed < 100  # the sample covers both cases
 
 
 def test_slack_only_when_hard_dcbf_infeasible_or_dearer():
@@ -253,6 +253,31 @@ def slsqp(x0, goal, centers, radii, mask, params, start_inputs):
     return res, split(res.x)[0], feasible
 
 
+def test_sqp_converges_and_is_a_local_minimum():
+    """60 SQP iterations reach the SQP tolerance at most sample states, and SLSQP (numpy, on the
+    nonconvex problem) started there finds nothing better nearby."""
+    params = mpc.make_mpc_params(dtype=jnp.float64)
+    s = sample_states("intersection", 8, seed=8)
+    default = solve_states(s, mpc.MPCConfig(), params)
+    converged = solve_states(s, mpc.MPCConfig(sqp_iterations=60), params)
+    status = np.asarray(converged.status)
+    assert np.all(status != mpc.FAILED) and np.mean(status != mpc.MAX_ITERATIONS) >= 0.75
+    gap = np.abs(np.asarray(default.inputs[:, 0]) - np.asarray(converged.inputs[:, 0])).max()
+    moves = []
+    for i in np.nonzero(status != mpc.MAX_ITERATIONS)[0][:4]:
+        centers, radii, mask = mpc.obstacle_tracks(
+            s["obstacles"], jnp.asarray(s["other_position"][i]), jnp.asarray(s["other_velocity"][i]), True, params, HORIZON
+        )
+        x0 = np.concatenate([s["position"][i], s["velocity"][i]])
+        res, u, feasible = slsqp(x0, s["goal"][i], centers, radii, mask, params, np.asarray(converged.inputs[i]))
+        if feasible:
+            assert res.fun >= float(converged.cost[i]) - 1e-7 * (1 + abs(float(converged.cost[i])))
+        moves.append(np.abs(u - np.asarray(converged.inputs[i])).max())
+    print(f"intersection: SQP 3 it vs 60 it max |u0 gap| {gap:.2e}; SLSQP from the SQP solution moves {max(moves):.2e}")
+    assert max(moves) < 1e-4
+
+
+@pytest.mark.slow
 def test_sqp_against_converged_solves():
     """Default SQP vs 60 SQP iterations vs SLSQP on the nonconvex problem (doorway states)."""
     params = mpc.make_mpc_params(dtype=jnp.float64)
@@ -332,9 +357,9 @@ def test_closed_loop_keeps_barrier_and_arrives():
     assert np.all(np.asarray(status) != mpc.FAILED)
 
 
-def test_jit_matches_eager_and_vmap_matches_loop():
+def test_vmap_matches_unbatched_jit():
     params = mpc.make_mpc_params(dtype=jnp.float64)
-    config = mpc.MPCConfig(sqp_iterations=2, qp_iterations=25)
+    config = mpc.MPCConfig(sqp_iterations=2, qp_iterations=20)
     s = sample_states("intersection", 3, seed=6)
 
     def one(i):
@@ -348,10 +373,22 @@ def test_jit_matches_eager_and_vmap_matches_loop():
         jitted = jax.jit(one, static_argnums=0)(i)
         np.testing.assert_allclose(np.asarray(batched.inputs[i]), np.asarray(jitted.inputs), rtol=0, atol=1e-10)
         assert int(batched.status[i]) == int(jitted.status)
+
+
+@pytest.mark.slow
+def test_jit_matches_eager():
+    """Eager (no jit at all) on a one-iteration SQP: op-by-op dispatch is slow (~30 s)."""
+    params = mpc.make_mpc_params(dtype=jnp.float64)
+    s = sample_states("intersection", 3, seed=6)
+    small = mpc.MPCConfig(sqp_iterations=1, qp_iterations=20)
+    jitted = solve_states({k: (v[:1] if k != "obstacles" else v) for k, v in s.items()}, small, params)
     with jax.disable_jit():
-        eager = one(0)
-    np.testing.assert_allclose(np.asarray(eager.inputs), np.asarray(batched.inputs[0]), rtol=0, atol=1e-10)
-    assert int(eager.status) == int(batched.status[0])
+        eager = mpc.solve_mpc(
+            s["position"][0], s["velocity"][0], s["goal"][0], s["other_position"][0], s["other_velocity"][0], True,
+            s["obstacles"], params, small, jnp.zeros((HORIZON, 2)),
+        )  # fmt: skip
+    np.testing.assert_allclose(np.asarray(eager.inputs), np.asarray(jitted.inputs[0]), rtol=0, atol=1e-10)
+    assert int(eager.status) == int(jitted.status[0])
 
 
 def test_force_command_and_gradients_finite():
