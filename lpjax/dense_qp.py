@@ -13,6 +13,13 @@ is static (``iterations``) so that a vmapped batch stays in lockstep; a problem 
 tolerance is frozen there (later iterations leave it unchanged), which keeps the converged
 iterate exact and NaN-free while the rest of the batch goes on.
 
+Numerics: the cost is scaled to O(1) by max(|H|, |g|); z / s is capped at 1e-2 / eps in the
+reduced matrix so the Cholesky factor stays finite near the solution. After the last iteration
+an active-set polish (rows with s < z taken as equalities, a few method-of-multipliers solves
+started at the interior-point multipliers) replaces the iterate when the polished point passes
+the KKT test (feasible, multipliers >= 0, stationary to ``tolerance``); this removes the
+interior-point offset of weakly active rows.
+
 Rows of C are scaled to unit norm inside (the feasible set and x* are unchanged; the returned
 multipliers are those of the rows as given). ``mask`` drops rows (a dropped row is replaced by
 the trivially satisfied 0 . x <= 1). Status after the last iteration:
