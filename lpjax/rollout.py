@@ -77,7 +77,7 @@ class SimConfig:
         if self.order not in ORDERS:
             raise ValueError(f"sim.order: {self.order!r} is not one of {ORDERS}")
         if self.derivatives not in DERIVATIVES:
-            raise ValueError(f"cbf.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
+            raise ValueError(f"fidelity.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
         if self.hessian not in barrier_lib.HESSIANS:
             raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
         for key, value, allowed in (

@@ -6,9 +6,11 @@
 set -euo pipefail
 out=${1:?usage: reference_flags.sh OUT_DIR [overrides...]}; shift
 scenarios=scenario=doorway,intersection
-run() { name=$1; shift; python -m lpjax.sweep "$scenarios" "$@" "hydra.run.dir=$out/$name"; }
-run reference fidelity=reference controller=livepoint,lol "$@"
-run paper fidelity=paper controller=livepoint,lol "$@"
+run() { name=${1//=/-}; shift; python -m lpjax.sweep "$scenarios" "$@" "hydra.run.dir=$out/$name"; }
+if [ -z "${FLIPS_ONLY:-}" ]; then
+  run reference fidelity=reference controller=livepoint,lol "$@"
+  run paper fidelity=paper controller=livepoint,lol "$@"
+fi
 for flip in fidelity.divide_by_mass=true fidelity.reference_trajectory=goal_velocity \
             fidelity.derivatives=analytic fidelity.normalize_desired_y=true fidelity.stale_neighbors=false \
             fidelity.liveness_approaching_only=true fidelity.liveness_fold=false \
