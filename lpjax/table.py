@@ -174,8 +174,7 @@ def to_latex(table: pd.DataFrame) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lpjax.config import ConfigError
-    from lpjax.sweep import execute, expand_overrides
+    from lpjax.sweep import _error_line, execute, expand_overrides
 
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help") for a in argv):
@@ -184,8 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _, points = expand_overrides(table_overrides(argv))
         result = execute(points)
-    except ConfigError as error:
-        print(f"lpjax.table: error: {error}", file=sys.stderr)
+    except Exception as error:  # user errors (config, store, override grammar): one line, exit 2
+        line = _error_line(error)
+        if line is None:
+            raise
+        print(f"lpjax.table: error: {line}", file=sys.stderr)
         return 2
     runs = result["runs"]
     grid_keys = [k for k in points[0].values] if points else []

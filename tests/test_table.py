@@ -31,3 +31,10 @@ def test_table_cli_writes_three_formats_with_the_paper_rows(tmp_path):
     assert paper.loc["doorway", "time_R2"] == TABLE_I[("doorway", "livepoint")][4] == 11.68
     assert "| LivePoint | paper |" in (out / "table.md").read_text()
     assert r"\begin{tabular}" in (out / "table.tex").read_text()
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    assert table.main(["cbf.delta=-1", f"hydra.run.dir={tmp_path / 'bad'}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cbf.delta=-1" in err[0]
+    assert not (tmp_path / "bad").exists()

@@ -847,16 +847,11 @@ def step_velocities(
     """
     positions = jnp.asarray(positions)
     dtype = positions.dtype if jnp.issubdtype(positions.dtype, jnp.floating) else jnp.float32
-    params = make_params(
-        positions.shape[0],
-        radius=radius,
-        max_speed=max_speed,
-        neighbor_dist=neighbor_dist,
-        time_horizon=time_horizon,
+    return step_velocities_with_obstacles(
+        positions, velocities, pref_velocities, no_obstacles(dtype), radius=radius, neighbor_dist=neighbor_dist,
+        max_neighbors=max_neighbors, time_horizon=time_horizon, time_horizon_obst=time_horizon, max_speed=max_speed,
         time_step=time_step,
-        dtype=dtype,
     )
-    return orca_step(positions, velocities, pref_velocities, no_obstacles(dtype), params, max_neighbors).velocity
 
 
 def step_velocities_with_obstacles(
