@@ -23,7 +23,6 @@ from lpjax.baselines.mpnet.maps import (
     make_map,
     map_rng,
     scenario_map,
-    with_robot_discs,
 )
 from lpjax.baselines.mpnet.planner import PlannerConfig, default_weights_path, load_weights, plan, plan_for_robot
 from lpjax.baselines.mpnet.reference import pad_path, path_velocity_reference
