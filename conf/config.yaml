@@ -30,6 +30,15 @@ nominal:
   reference_end_time: 20.0        # rebuilt cosine reference (fidelity.reference_trajectory=rebuilt_cosine):
   reference_horizon_divisor: 4.0  #   horizon Ts = (reference_end_time - t) / reference_horizon_divisor
 
+orca:                  # controller=orca: RVO2's ORCA (lpjax.baselines.orca), flown by the nominal velocity law
+  radius: 0.1          # [m] agent radius (the robot body)
+  max_speed: 1.0       # [m/s]
+  neighbor_dist: 10.0  # [m]
+  max_neighbors: 10
+  time_horizon: 5.0    # [s]
+  time_horizon_obst: 5.0
+  polygon_sides: 16    # each obstacle sphere enters as its circumscribed regular polygon
+
 tracking:
   attitude_gain: 0.08    # K_R
   rate_gain: 0.02        # K_omega

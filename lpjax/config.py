@@ -7,6 +7,7 @@ program. Every other key is static: each distinct combination is its own group, 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -38,7 +39,7 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
     s = cfg.scenario
     region = s.get("region", {}) or {}
     try:
-        return make_scenario(
+        scenario = make_scenario(
             starts=OmegaConf.to_container(s.starts),
             goals=OmegaConf.to_container(s.goals),
             obstacle_centers=OmegaConf.to_container(s.obstacles.centers),
@@ -51,6 +52,17 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    if cfg.controller.get("method", "livepoint") == "orca":
+        from lpjax.baselines import orca
+
+        centers = np.asarray([list(c)[:2] for c in OmegaConf.to_container(s.obstacles.centers)], np.float64)
+        centers = centers.reshape(-1, 2)
+        radii = np.broadcast_to(np.asarray(OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(
+            s.obstacles.radii) else s.obstacles.radii, np.float64), (centers.shape[0],))
+        polygons = orca.disc_polygons(centers, radii, int(cfg.orca.polygon_sides)) if len(centers) else []
+        obstacles = orca.process_obstacles(polygons, dtype=np.dtype(dtype_of(cfg)))
+        scenario = scenario._replace(orca_obstacles=jax.tree.map(jnp.asarray, obstacles))
+    return scenario
 
 
 def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
@@ -73,6 +85,8 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         yielding_robot=str(cfg.fidelity.yielding_robot),
         stop_at_collision=bool(cfg.fidelity.stop_at_collision),
         nearest=str(cfg.sim.get("nearest", "matmul")),
+        method=str(cfg.controller.get("method", "livepoint")),
+        orca_max_neighbors=int(cfg.orca.max_neighbors),
     )
 
 
@@ -109,4 +123,15 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         arrival_radius=scalar(cfg.metrics.arrival_radius),
         collision_distance=scalar(cfg.metrics.collision_distance),
         robot_radius=scalar(cfg.sensor.robot_radius),
+        orca=orca_params(cfg, dtype),
     )
+
+
+def orca_params(cfg: DictConfig, dtype):
+    """RVO2's agent parameters for ``controller=orca`` (built for every config: they are a few scalars)."""
+    from lpjax.baselines.orca import make_params
+
+    o = cfg.orca
+    return make_params(len(cfg.scenario.starts), radius=float(o.radius), max_speed=float(o.max_speed),
+                       neighbor_dist=float(o.neighbor_dist), time_horizon=float(o.time_horizon),
+                       time_step=float(cfg.sim.control_dt), time_horizon_obst=float(o.time_horizon_obst), dtype=dtype)

@@ -29,6 +29,7 @@ from jax import Array
 from lpjax import barrier as barrier_lib
 from lpjax import metrics as metrics_lib
 from lpjax import nearest as nearest_lib
+from lpjax.baselines import orca as orca_lib
 from lpjax.cloud import PointCloud
 from lpjax.liveness import (
     deadlock_flag,
@@ -48,6 +49,7 @@ DERIVATIVES = ("analytic", "quadratic_fit")
 REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
 PERTURBATIONS = ("speed_reference", "velocity_state")
 YIELDING_ROBOTS = ("slower", "lower_index")
+METHODS = ("livepoint", "orca")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -72,6 +74,8 @@ class SimConfig:
     yielding_robot: str = "slower"
     stop_at_collision: bool = True
     nearest: str = "matmul"
+    method: str = "livepoint"
+    orca_max_neighbors: int = 10
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -87,6 +91,8 @@ class SimConfig:
         ):
             if value not in allowed:
                 raise ValueError(f"{key}: {value!r} is not one of {allowed}")
+        if self.method not in METHODS:
+            raise ValueError(f"controller.method: {self.method!r} is not one of {METHODS}")
         if self.nearest not in nearest_lib.SEARCHES:
             raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
 
@@ -99,7 +105,8 @@ class SimParams(NamedTuple):
     epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
     taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
     reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
-    control_dt [s]; arrival_radius, collision_distance, robot_radius [m].
+    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; orca: RVO2's agent
+    parameters (used by ``method="orca"``).
     """
 
     plant: PlantParams
@@ -120,6 +127,7 @@ class SimParams(NamedTuple):
     arrival_radius: Array
     collision_distance: Array
     robot_radius: Array
+    orca: orca_lib.ORCAParams
 
 
 class RobotDiagnostics(NamedTuple):
@@ -213,8 +221,13 @@ def robot_command(
     scenario: Scenario,
     params: SimParams,
     config: SimConfig,
+    velocity_command: Array | None = None,
 ):
     """Thrust, moment and diagnostics of robot ``robot`` in ``state``.
+
+    ``method="livepoint"``: the nominal force filtered by the point-cloud CBF-QP; ``"orca"``: the
+    force that tracks ``velocity_command`` (2,) (the robot's ORCA velocity) with the nominal
+    velocity law, no CBF (the barrier is still evaluated, for the metrics).
 
     ``view_positions`` (k, 3): where it sees the other robots (their spheres enter its cloud);
     ``speed_factor``: the liveness factor on its reference speed; ``reference_time`` [s]: the
@@ -266,8 +279,13 @@ def robot_command(
         barrier, state.velocity, plant.mass, plant.gravity, params.alpha0, params.alpha1
     )
     qp = solve_halfspace_qp(force_nominal, normal, offset)
-    thrust, moment = force_tracking(state, qp.solution, params.tracking_gains, plant.inertia, config.normalize_y)
-    return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, qp.active, qp.feasible)
+    force, active, feasible = qp.solution, qp.active, qp.feasible
+    if config.method == "orca":
+        force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
+                                                 plant.gravity)
+        active, feasible = jnp.asarray(False), jnp.asarray(True)
+    thrust, moment = force_tracking(state, force, params.tracking_gains, plant.inertia, config.normalize_y)
+    return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, active, feasible)
 
 
 def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
@@ -357,6 +375,13 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         speed_factor = decision.speed_factor
     else:
         speed_factor = jnp.ones((k,), dtype)
+    if config.method == "orca":  # all robots plan from the step-start states, then all fly (RVO2)
+        orca_velocity = orca_lib.orca_velocity_command(
+            carry.states.position, carry.states.velocity, scenario.goals, moving, scenario.orca_obstacles,
+            params.orca, params.preferred_speed, params.taper_distance, config.orca_max_neighbors,
+        ).velocity
+    else:
+        orca_velocity = jnp.zeros((k, 2), dtype)
     # the shared clock at each robot's turn: one control period per moving robot before it
     turn_clock = metrics.clock + params.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
 
@@ -373,6 +398,7 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
             scenario,
             params,
             config,
+            orca_velocity[robot],
         )
         after_substep = None
         if config.perturbation == "velocity_state" and config.liveness:

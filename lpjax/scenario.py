@@ -10,7 +10,7 @@ Monte-Carlo runs differ by a seeded jitter of the start positions (planar: x and
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +26,8 @@ class Scenario(NamedTuple):
     starts, goals (k, 3) [m]; static_cloud: the sampled static obstacles (Ns points);
     robot_sphere_unit (M, 3): unit-sphere sample pattern of a robot's cloud, scaled by the robot
     radius; region_lower, region_upper (3,) [m]: the constrained region (an axis-aligned box,
-    +-inf for an unbounded axis) where speed metrics are taken.
+    +-inf for an unbounded axis) where speed metrics are taken; orca_obstacles: the static
+    spheres as RVO2 polygon obstacles, only for ``controller=orca`` (else None).
     """
 
     starts: Array
@@ -35,6 +36,7 @@ class Scenario(NamedTuple):
     robot_sphere_unit: Array
     region_lower: Array
     region_upper: Array
+    orca_obstacles: Any = None  # lpjax.baselines.orca.Obstacles of the static spheres (controller=orca)
 
 
 def _as_points(value, name: str) -> np.ndarray:

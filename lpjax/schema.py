@@ -154,7 +154,22 @@ class ScenarioSchema:
 @dataclass
 class ControllerSchema:
     name: str = key(MISSING)
+    method: str = key("livepoint", choices=("livepoint", "orca"),
+                      doc="livepoint: point-cloud CBF-QP (LivePoint, LoL); orca: RVO2's ORCA velocity planner")
     liveness: bool = key(True, doc="apply the liveness step")
+
+
+@dataclass
+class Orca:
+    """ORCA's parameters (RVO2 agent parameters; ``controller=orca``)."""
+
+    radius: float = key(0.1, gt=0, dynamic=True, doc="[m] ORCA agent radius (the robot body)")
+    max_speed: float = key(1.0, gt=0, dynamic=True, doc="[m/s]")
+    neighbor_dist: float = key(10.0, gt=0, dynamic=True, doc="[m]")
+    max_neighbors: int = key(10, ge=1, doc="neighbour slots (static)")
+    time_horizon: float = key(5.0, gt=0, dynamic=True, doc="[s] agents")
+    time_horizon_obst: float = key(5.0, gt=0, dynamic=True, doc="[s] obstacles")
+    polygon_sides: int = key(16, ge=3, doc="sides of the circumscribed polygon of each obstacle sphere (static)")
 
 
 @dataclass
@@ -252,6 +267,7 @@ class Mc:
 class ConfigSchema:
     scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
     controller: ControllerSchema = field(default_factory=ControllerSchema)
+    orca: Orca = field(default_factory=Orca)
     fidelity: FidelitySchema = field(default_factory=FidelitySchema)
     sim: Sim = field(default_factory=Sim)
     plant: Plant = field(default_factory=Plant)
@@ -337,7 +353,7 @@ def _unwrap(annotation) -> tuple[Any, bool]:
 
 
 def _schema_classes():
-    return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, FidelitySchema, Sim,
+    return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, Orca, FidelitySchema, Sim,
                                           Plant, Nominal, Tracking, Cbf, Liveness, Sensor, Metrics, Mc, ConfigSchema)}
 
 

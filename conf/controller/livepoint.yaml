@@ -2,4 +2,5 @@
 # LivePoint: point-cloud CBF-QP with the liveness step.
 controller:
   name: livepoint
+  method: livepoint
   liveness: true

@@ -2,4 +2,5 @@
 # LoL: LivePoint without liveness (the paper's ablation).
 controller:
   name: lol
+  method: livepoint
   liveness: false

@@ -9,5 +9,6 @@
   encoder and planner network trained with optax (weights in ``weights/``), bidirectional
   planning with collision checks and replanning, and a path-following velocity reference.
 
-Not yet wired into the rollout as ``controller=...`` choices (the rollout flies LivePoint and LoL).
+``controller=orca`` flies ORCA in the rollout (``SimConfig.method``); MPC-CBF and MPNet are not yet
+wired into the rollout as ``controller=...`` choices.
 """
