@@ -253,6 +253,26 @@ def robot_command(
         static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
     plant = params.plant
+    if config.method == "orca":  # the ORCA velocity, tracked with the nominal velocity law; no CBF
+        force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
+                                                 plant.gravity)
+        active, feasible = jnp.asarray(False), jnp.asarray(True)
+    else:
+        force_nominal = livepoint_nominal_force(robot, state, speed_factor, reference_time, stale_start, scenario,
+                                                params, config)
+        normal, offset = barrier_lib.force_cbf_constraint(
+            barrier, state.velocity, plant.mass, plant.gravity, params.alpha0, params.alpha1
+        )
+        qp = solve_halfspace_qp(force_nominal, normal, offset)
+        force, active, feasible = qp.solution, qp.active, qp.feasible
+    thrust, moment = force_tracking(state, force, params.tracking_gains, plant.inertia, config.normalize_y)
+    return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, active, feasible)
+
+
+def livepoint_nominal_force(robot, state: QuadState, speed_factor, reference_time, stale_start, scenario: Scenario,
+                            params: SimParams, config: SimConfig) -> Array:
+    """LivePoint's nominal force (3,) [N]: LQR tracking of the configured reference
+    (``fidelity.reference_trajectory``), its speed scaled by the liveness factor."""
     goal = scenario.goals[robot]
     if config.reference_trajectory == "goal_velocity":
         reference_position = state.position
@@ -265,27 +285,16 @@ def robot_command(
             reference_time, stale_start, goal, params.reference_end_time, params.reference_horizon_divisor
         )
         reference_velocity = speed_factor * reference_velocity
-    force_nominal = nominal_force(
+    return nominal_force(
         state.position,
         state.velocity,
         reference_position,
         reference_velocity,
         reference_acceleration,
         params.nominal_gains,
-        plant.mass,
-        plant.gravity,
+        params.plant.mass,
+        params.plant.gravity,
     )
-    normal, offset = barrier_lib.force_cbf_constraint(
-        barrier, state.velocity, plant.mass, plant.gravity, params.alpha0, params.alpha1
-    )
-    qp = solve_halfspace_qp(force_nominal, normal, offset)
-    force, active, feasible = qp.solution, qp.active, qp.feasible
-    if config.method == "orca":
-        force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
-                                                 plant.gravity)
-        active, feasible = jnp.asarray(False), jnp.asarray(True)
-    thrust, moment = force_tracking(state, force, params.tracking_gains, plant.inertia, config.normalize_y)
-    return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, active, feasible)
 
 
 def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
