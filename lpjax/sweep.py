@@ -386,7 +386,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
                                                                         for name, path in outputs.items()}})
     finally:
         store.close()
-    return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta}
+    return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta, "configs": configs}
 
 
 def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:

@@ -192,10 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     runs = result["runs"]
     grid_keys = [k for k in points[0].values] if points else []
     summary_keys = ["scenario", "controller"] + [k for k in grid_keys if k not in ("scenario", "controller")]
-    from lpjax.sweep import compose_points
-
     labels = {}
-    configs = compose_points(points)
+    configs = result["configs"]  # the composed grid points (cfg, hydra cfg), in order
     for cfg, _ in configs:
         labels.setdefault(cfg.scenario.name, list(cfg.scenario.get("paper_labels", [])) or ["R1", "R2"])
     for key in ("scenario", "controller"):  # a single value is not a grid key: add it as a column
