@@ -16,7 +16,7 @@ from lpjax import schema
 from lpjax.nominal import make_nominal_gains
 from lpjax.plant import make_plant_params
 from lpjax.rollout import SimConfig, SimParams
-from lpjax.scenario import Scenario, make_scenario
+from lpjax.scenario import Scenario, make_scenario, obstacle_spheres
 from lpjax.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-exported)
 from lpjax.tracking import make_tracking_gains
 
@@ -38,13 +38,14 @@ def validate(cfg: DictConfig) -> None:
 def scenario_from_config(cfg: DictConfig) -> Scenario:
     s = cfg.scenario
     region = s.get("region", {}) or {}
+    centers = OmegaConf.to_container(s.obstacles.centers)
+    radii = OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(s.obstacles.radii) else s.obstacles.radii
     try:
         scenario = make_scenario(
             starts=OmegaConf.to_container(s.starts),
             goals=OmegaConf.to_container(s.goals),
-            obstacle_centers=OmegaConf.to_container(s.obstacles.centers),
-            obstacle_radii=s.obstacles.radii if not OmegaConf.is_list(s.obstacles.radii)
-            else OmegaConf.to_container(s.obstacles.radii),
+            obstacle_centers=centers,
+            obstacle_radii=radii,
             region_lower=region.get("lower", [-np.inf] * 3),
             region_upper=region.get("upper", [np.inf] * 3),
             point_budget=cfg.sensor.point_budget,
@@ -55,11 +56,9 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
     if cfg.controller.get("method", "livepoint") == "orca":
         from lpjax.baselines import orca
 
-        centers = np.asarray([list(c)[:2] for c in OmegaConf.to_container(s.obstacles.centers)], np.float64)
-        centers = centers.reshape(-1, 2)
-        radii = np.broadcast_to(np.asarray(OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(
-            s.obstacles.radii) else s.obstacles.radii, np.float64), (centers.shape[0],))
-        polygons = orca.disc_polygons(centers, radii, int(cfg.orca.polygon_sides)) if len(centers) else []
+        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
+        polygons = orca.disc_polygons(sphere_centers[:, :2], sphere_radii, int(cfg.orca.polygon_sides)) \
+            if len(sphere_centers) else []
         obstacles = orca.process_obstacles(polygons, dtype=np.dtype(dtype_of(cfg)))
         scenario = scenario._replace(orca_obstacles=jax.tree.map(jnp.asarray, obstacles))
     return scenario

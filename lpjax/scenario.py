@@ -50,6 +50,12 @@ def _as_points(value, name: str) -> np.ndarray:
     return array
 
 
+def obstacle_spheres(obstacle_centers, obstacle_radii) -> tuple[np.ndarray, np.ndarray]:
+    """The static spheres from plain lists: centres (M, 3) [m] (2-D points get z = 0) and radii (M,)."""
+    centers = _as_points(obstacle_centers, "scenario.obstacles.centers") if len(obstacle_centers) else np.zeros((0, 3))
+    return centers, np.broadcast_to(np.asarray(obstacle_radii, dtype=np.float64), (centers.shape[0],))
+
+
 def make_scenario(
     starts,
     goals,
@@ -69,8 +75,7 @@ def make_scenario(
     goals = _as_points(goals, "scenario.goals")
     if starts.shape != goals.shape:
         raise ValueError(f"scenario.goals: shape {goals.shape} does not match scenario.starts {starts.shape}")
-    centers = _as_points(obstacle_centers, "scenario.obstacles.centers") if len(obstacle_centers) else np.zeros((0, 3))
-    radii = np.broadcast_to(np.asarray(obstacle_radii, dtype=np.float64), (centers.shape[0],))
+    centers, radii = obstacle_spheres(obstacle_centers, obstacle_radii)
     number_of_spheres = centers.shape[0] + starts.shape[0] - 1
     grid = sphere_grid_size(max(number_of_spheres, 1), point_budget)
     if centers.shape[0]:
