@@ -39,6 +39,28 @@ orca:                  # controller=orca: RVO2's ORCA (lpjax.baselines.orca), fl
   time_horizon_obst: 5.0
   polygon_sides: 16    # each obstacle sphere enters as its circumscribed regular polygon
 
+mpc:                   # controller=mpc_cbf: the DCBF MPC (lpjax.baselines.mpc_cbf), Zeng et al.'s values
+  dt: 0.2              # [s] prediction step
+  horizon: 8           # prediction steps N
+  gamma: 0.4           # DCBF decay rate: h(x_{k+1}) >= (1 - gamma) h(x_k)
+  state_weight: 10.0   # Q = 10 I
+  terminal_weight: 100.0  # P = 100 I
+  input_weight: 1.0    # R = I
+  max_acceleration: 1.0   # [m/s^2] |u_i| <= 1
+  max_speed: 1.0       # [m/s] |v_i| <= 1
+  slack_linear: 1.0e4  # exact-penalty weight of the DCBF slacks (s > 0 only when the hard DCBF is infeasible)
+  slack_quadratic: 1.0e2
+  sqp_iterations: 3    # SQP iterations per control step (lockstep over the batch)
+  qp_iterations: 20    # interior-point iterations per QP
+
+mpnet:                 # controller=mpnet: MPNet (lpjax.baselines.mpnet)
+  weights: null        # .npz from python -m lpjax.baselines.mpnet.train (null: the committed weights)
+  growth_steps: 80     # states per bidirectional growth
+  replan_rounds: 10
+  margin: 0.0          # [m] clearance required beyond the collision radius
+  max_states: 64       # padded path length
+  lookahead: 0.2       # [m] pure-pursuit lookahead
+
 tracking:
   attitude_gain: 0.08    # K_R
   rate_gain: 0.02        # K_omega

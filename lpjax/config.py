@@ -61,6 +61,12 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
             if len(sphere_centers) else []
         obstacles = orca.process_obstacles(polygons, dtype=np.dtype(dtype_of(cfg)))
         scenario = scenario._replace(orca_obstacles=jax.tree.map(jnp.asarray, obstacles))
+    elif cfg.controller.get("method", "livepoint") == "mpc_cbf":
+        from lpjax.baselines import mpc_cbf
+
+        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
+        scenario = scenario._replace(mpc_obstacles=mpc_cbf.make_disc_obstacles(
+            sphere_centers[:, :2], sphere_radii, dtype=dtype_of(cfg)))
     return scenario
 
 
@@ -86,7 +92,30 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         nearest=str(cfg.sim.get("nearest", "matmul")),
         method=str(cfg.controller.get("method", "livepoint")),
         orca_max_neighbors=int(cfg.orca.max_neighbors),
+        mpc=mpc_config(cfg),
+        replayed_robot=int(cfg.controller.get("replayed_robot", -1)),
     )
+
+
+def mpc_config(cfg: DictConfig):
+    """The MPC-CBF's static settings (horizon, iteration counts)."""
+    from lpjax.baselines.mpc_cbf import MPCConfig
+
+    m = cfg.mpc
+    return MPCConfig(horizon=int(m.horizon), sqp_iterations=int(m.sqp_iterations), qp_iterations=int(m.qp_iterations))
+
+
+def mpc_params(cfg: DictConfig, dtype):
+    """The MPC-CBF's dynamic parameters (``controller=mpc_cbf``; built for every config: a few scalars).
+    The robot and the other robots are discs of ``sensor.robot_radius``."""
+    from lpjax.baselines.mpc_cbf import make_mpc_params
+
+    m = cfg.mpc
+    return make_mpc_params(dt=float(m.dt), gamma=float(m.gamma), state_weight=float(m.state_weight),
+                           terminal_weight=float(m.terminal_weight), input_weight=float(m.input_weight),
+                           max_acceleration=float(m.max_acceleration), max_speed=float(m.max_speed),
+                           robot_radius=float(cfg.sensor.robot_radius), other_radius=float(cfg.sensor.robot_radius),
+                           slack_linear=float(m.slack_linear), slack_quadratic=float(m.slack_quadratic), dtype=dtype)
 
 
 def sim_params_from_config(cfg: DictConfig) -> SimParams:
@@ -123,6 +152,8 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         collision_distance=scalar(cfg.metrics.collision_distance),
         robot_radius=scalar(cfg.sensor.robot_radius),
         orca=orca_params(cfg, dtype),
+        mpc=mpc_params(cfg, dtype),
+        path_lookahead=scalar(cfg.mpnet.lookahead),
     )
 
 

@@ -5,7 +5,8 @@ two robots come closer than the collision distance or a robot's body (a sphere o
 radius) reaches into the static obstacles' cloud (``collision``; which of the two is recorded in
 ``robot_collision`` / ``obstacle_collision``), or a state or command turns
 non-finite (``numerical_failure``, with the step); a run still running after the last step is a
-``deadlock`` (timeout).
+``deadlock`` (timeout). A planner-based method (``controller=mpnet``) that found no path for some
+robot ends the run at step 0 as ``planning_failure``: a failure, never counted as a success.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-RUNNING, SUCCESS, COLLISION, DEADLOCK, NUMERICAL_FAILURE = 0, 1, 2, 3, 4
-STATUS_NAMES = ("running", "success", "collision", "deadlock", "numerical_failure")
+RUNNING, SUCCESS, COLLISION, DEADLOCK, NUMERICAL_FAILURE, PLANNING_FAILURE = 0, 1, 2, 3, 4, 5
+STATUS_NAMES = ("running", "success", "collision", "deadlock", "numerical_failure", "planning_failure")
 
 #: Initial value of running minima [m]; reported as empty (NaN) when never updated.
 NO_DISTANCE = 1e9
@@ -99,11 +100,13 @@ def update_region_metrics(metrics: RunMetrics, speed: Array, in_region: Array, m
     )
 
 
-def next_status(status: Array, non_finite: Array, collided: Array, all_arrived: Array) -> Array:
-    """Status after a step; only a running run changes, numerical failure first."""
+def next_status(status: Array, non_finite: Array, collided: Array, all_arrived: Array,
+                planning_failed: Array | bool = False) -> Array:
+    """Status after a step; only a running run changes, planning failure, then numerical failure first."""
     new = jnp.where(
         non_finite, NUMERICAL_FAILURE, jnp.where(collided, COLLISION, jnp.where(all_arrived, SUCCESS, RUNNING))
     )
+    new = jnp.where(planning_failed, PLANNING_FAILURE, new)
     return jnp.where(status == RUNNING, new, status).astype(jnp.int32)
 
 

@@ -29,7 +29,9 @@ from jax import Array
 from lpjax import barrier as barrier_lib
 from lpjax import metrics as metrics_lib
 from lpjax import nearest as nearest_lib
+from lpjax.baselines import mpc_cbf as mpc_lib
 from lpjax.baselines import orca as orca_lib
+from lpjax.baselines.mpnet.reference import path_velocity_reference
 from lpjax.cloud import PointCloud
 from lpjax.liveness import (
     deadlock_flag,
@@ -49,7 +51,7 @@ DERIVATIVES = ("analytic", "quadratic_fit")
 REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
 PERTURBATIONS = ("speed_reference", "velocity_state")
 YIELDING_ROBOTS = ("slower", "lower_index")
-METHODS = ("livepoint", "orca")
+METHODS = ("livepoint", "orca", "mpc_cbf", "mpnet")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +78,8 @@ class SimConfig:
     nearest: str = "matmul"
     method: str = "livepoint"
     orca_max_neighbors: int = 10
+    mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
+    replayed_robot: int = -1
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -95,6 +99,18 @@ class SimConfig:
             raise ValueError(f"controller.method: {self.method!r} is not one of {METHODS}")
         if self.nearest not in nearest_lib.SEARCHES:
             raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
+        if not -1 <= self.replayed_robot < self.num_robots:
+            raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} is not -1 or a robot index "
+                             f"in [0, {self.num_robots})")
+        if self.replayed_robot >= 0 and self.method != "livepoint":
+            raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} needs controller.method=livepoint")
+
+    @property
+    def replay_source(self) -> "SimConfig":
+        """The run whose trajectory the replayed robot follows: the same run under LoL (LivePoint
+        without liveness), simulated on after a collision, trajectories kept."""
+        return dataclasses.replace(self, method="livepoint", liveness=False, replayed_robot=-1, record=True,
+                                   stop_at_collision=False)
 
 
 class SimParams(NamedTuple):
@@ -106,7 +122,8 @@ class SimParams(NamedTuple):
     taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
     reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
     control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; orca: RVO2's agent
-    parameters (used by ``method="orca"``).
+    parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
+    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``).
     """
 
     plant: PlantParams
@@ -128,6 +145,8 @@ class SimParams(NamedTuple):
     collision_distance: Array
     robot_radius: Array
     orca: orca_lib.ORCAParams
+    mpc: mpc_lib.MPCParams
+    path_lookahead: Array
 
 
 class RobotDiagnostics(NamedTuple):
@@ -146,6 +165,30 @@ class RolloutCarry(NamedTuple):
     arrived: Array  # (k,) bool
     metrics: metrics_lib.RunMetrics
     step: Array
+    warm_start: Array  # (k, N, 2): each robot's MPC warm start (N = 1 unless method="mpc_cbf")
+
+
+class RunInputs(NamedTuple):
+    """Per-run inputs computed before the rollout (a batch stacks them; see :func:`empty_inputs`).
+
+    path_states (k, P, 3) [m], path_mask (k, P) bool, path_planned (k,) bool: each robot's planned
+    path, padded (``method="mpnet"``; planned False: no path was found); replay_position,
+    replay_velocity (T, k, 3): the recorded trajectory the replayed robot follows, state after each
+    control step (``replayed_robot`` >= 0; filled in by :func:`rollout` from the LoL run).
+    """
+
+    path_states: Array
+    path_mask: Array
+    path_planned: Array
+    replay_position: Array
+    replay_velocity: Array
+
+
+def empty_inputs(positions: Array) -> RunInputs:
+    """Inputs of a run that needs none: one-state paths at the start, planned, no replay."""
+    k = positions.shape[0]
+    return RunInputs(positions[:, None, :], jnp.ones((k, 1), bool), jnp.ones((k,), bool),
+                     jnp.zeros((1, k, 3), positions.dtype), jnp.zeros((1, k, 3), positions.dtype))
 
 
 class LivenessDecision(NamedTuple):
@@ -222,12 +265,16 @@ def robot_command(
     params: SimParams,
     config: SimConfig,
     velocity_command: Array | None = None,
+    force_command: Array | None = None,
+    command_feasible: Array | bool = True,
 ):
     """Thrust, moment and diagnostics of robot ``robot`` in ``state``.
 
-    ``method="livepoint"``: the nominal force filtered by the point-cloud CBF-QP; ``"orca"``: the
-    force that tracks ``velocity_command`` (2,) (the robot's ORCA velocity) with the nominal
-    velocity law, no CBF (the barrier is still evaluated, for the metrics).
+    ``method="livepoint"``: the nominal force filtered by the point-cloud CBF-QP; ``"orca"`` and
+    ``"mpnet"``: the force that tracks ``velocity_command`` (2,) (the robot's ORCA velocity, or
+    its planned path's pure-pursuit velocity) with the nominal velocity law, no CBF (the barrier is
+    still evaluated, for the metrics); ``"mpc_cbf"``: ``force_command`` (3,) [N], the MPC's
+    (:func:`mpc_command`), ``command_feasible`` False when its DCBF had to be relaxed.
 
     ``view_positions`` (k, 3): where it sees the other robots (their spheres enter its cloud);
     ``speed_factor``: the liveness factor on its reference speed; ``reference_time`` [s]: the
@@ -253,10 +300,12 @@ def robot_command(
         static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
     plant = params.plant
-    if config.method == "orca":  # the ORCA velocity, tracked with the nominal velocity law; no CBF
+    if config.method in ("orca", "mpnet"):  # a planned velocity, tracked with the nominal velocity law; no CBF
         force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
                                                  plant.gravity)
         active, feasible = jnp.asarray(False), jnp.asarray(True)
+    elif config.method == "mpc_cbf":
+        force, active, feasible = force_command, jnp.asarray(False), jnp.asarray(command_feasible)
     else:
         force_nominal = livepoint_nominal_force(robot, state, speed_factor, reference_time, stale_start, scenario,
                                                 params, config)
@@ -267,6 +316,20 @@ def robot_command(
         force, active, feasible = qp.solution, qp.active, qp.feasible
     thrust, moment = force_tracking(state, force, params.tracking_gains, plant.inertia, config.normalize_y)
     return thrust, moment, RobotDiagnostics(barrier.value, static_clearance, active, feasible)
+
+
+def mpc_command(robot, state: QuadState, view_positions: Array, velocities: Array, present: Array,
+                warm_start: Array, scenario: Scenario, params: SimParams, config: SimConfig):
+    """MPC-CBF's force (3,) [N] for robot ``robot``, the next warm start (N, 2), and whether the
+    DCBF held without relaxation. The other present robots are discs at ``view_positions``
+    (k, 3), predicted at their ``velocities`` (k, 3); the static spheres are
+    ``scenario.mpc_obstacles``."""
+    others = present & (jnp.arange(config.num_robots) != robot)
+    force, next_warm_start, solution = mpc_lib.mpc_force_command(
+        state, scenario.goals[robot], view_positions, velocities, others, scenario.mpc_obstacles, params.mpc,
+        config.mpc, warm_start, params.plant.mass, params.plant.gravity, params.control_dt)
+    feasible = (solution.status != mpc_lib.CBF_RELAXED) & (solution.status != mpc_lib.FAILED)
+    return force.astype(state.position.dtype), next_warm_start.astype(warm_start.dtype), feasible
 
 
 def livepoint_nominal_force(robot, state: QuadState, speed_factor, reference_time, stale_start, scenario: Scenario,
@@ -364,17 +427,30 @@ def view_positions(robot: Array, loop_positions: Array, carry: RolloutCarry, con
     return jnp.where(before[:, None], carry.states.position, carry.previous_positions)
 
 
-def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, config: SimConfig):
-    """One control step of one run; returns the new carry and the step's record (or None)."""
+def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, config: SimConfig,
+                 inputs: RunInputs | None = None):
+    """One control step of one run; returns the new carry and the step's record (or None).
+
+    ``inputs``: the run's :class:`RunInputs` (planned paths, the replayed trajectory), needed by
+    ``method="mpnet"`` and ``replayed_robot`` >= 0.
+    """
     k = config.num_robots
     metrics = carry.metrics
     running = metrics.status == metrics_lib.RUNNING
+    if inputs is None:
+        inputs = empty_inputs(carry.states.position)
+    # a run with a robot that has no planned path fails before it moves
+    planning_failed = ~jnp.all(inputs.path_planned) & running
+    running = running & ~planning_failed
     present = ~carry.arrived
     moving = present & running
+    replayed = jnp.arange(k) == config.replayed_robot  # (k,) all False without a replayed robot
+    # the replayed robot is a pre-programmed obstacle: not controlled, scored only as an obstacle
+    controlled = moving & ~replayed
     dtype = carry.states.position.dtype
 
     if config.liveness:
-        decision = liveness_decision(carry.states, moving, params, config)
+        decision = liveness_decision(carry.states, controlled, params, config)
         decision = decision._replace(flagged=decision.flagged & running)
     else:
         decision = LivenessDecision(
@@ -396,10 +472,21 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
 
     def move(robot, loop_states):
         state = jax.tree.map(lambda x: x[robot], loop_states)
+        seen = view_positions(robot, loop_states.position, carry, config)
+        velocity_command = orca_velocity[robot]
+        force_command, command_feasible = None, True
+        warm_start = carry.warm_start[robot]
+        if config.method == "mpnet":
+            velocity_command = path_velocity_reference(
+                state.position, inputs.path_states[robot], inputs.path_mask[robot], params.preferred_speed,
+                params.taper_distance, params.path_lookahead)[:2]
+        elif config.method == "mpc_cbf":
+            force_command, warm_start, command_feasible = mpc_command(
+                robot, state, seen, loop_states.velocity, present, warm_start, scenario, params, config)
         thrust, moment, diag = robot_command(
             robot,
             state,
-            view_positions(robot, loop_states.position, carry, config),
+            seen,
             present,
             speed_factor[robot],
             turn_clock[robot],
@@ -407,7 +494,9 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
             scenario,
             params,
             config,
-            orca_velocity[robot],
+            velocity_command,
+            force_command,
+            command_feasible,
         )
         after_substep = None
         if config.perturbation == "velocity_state" and config.liveness:
@@ -421,29 +510,34 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         new_state = advance(
             state, thrust, moment, params.plant, config.substeps, config.planar, after_substep=after_substep
         )
+        if config.replayed_robot >= 0:  # the replayed robot goes where the recording went at this step
+            step_index = jnp.minimum(carry.step, inputs.replay_position.shape[0] - 1)
+            replay = new_state._replace(position=inputs.replay_position[step_index, robot],
+                                        velocity=inputs.replay_velocity[step_index, robot])
+            new_state = jax.tree.map(lambda r, n: jnp.where(replayed[robot], r, n), replay, new_state)
         finite = _finite((new_state, thrust, moment))
         keep = moving[robot] & finite
         new_state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)
-        return new_state, diag, finite | ~moving[robot]
+        warm_start = jnp.where(keep, warm_start, carry.warm_start[robot])
+        return new_state, diag, finite | ~moving[robot], warm_start
 
     if config.order == "sequential":
 
         def body(robot, loop):
-            states, diags, finite = loop
-            new_state, diag, ok = move(robot, states)
+            states, diags, finite, warm = loop
+            new_state, diag, ok, warm_start = move(robot, states)
             states = jax.tree.map(lambda s, n: s.at[robot].set(n), states, new_state)
             diags = jax.tree.map(lambda d, n: d.at[robot].set(n), diags, diag)
-            return states, diags, finite.at[robot].set(ok)
+            return states, diags, finite.at[robot].set(ok), warm.at[robot].set(warm_start)
 
         empty_diag = RobotDiagnostics(
             jnp.zeros((k,), dtype), jnp.zeros((k,), dtype), jnp.zeros((k,), bool), jnp.ones((k,), bool)
         )
-        states, diags, finite = jax.lax.fori_loop(
-            0, k, body, (carry.states, empty_diag, jnp.ones((k,), bool))
+        states, diags, finite, warm_start = jax.lax.fori_loop(
+            0, k, body, (carry.states, empty_diag, jnp.ones((k,), bool), carry.warm_start)
         )
     else:
-        new_states, diags, finite = jax.vmap(move, in_axes=(0, None))(jnp.arange(k), carry.states)
-        states = new_states
+        states, diags, finite, warm_start = jax.vmap(move, in_axes=(0, None))(jnp.arange(k), carry.states)
 
     non_finite = ~jnp.all(finite) & running
     # arrivals
@@ -458,7 +552,7 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     pair_distance = jnp.where(pair, distance, metrics_lib.NO_DISTANCE)
     robot_collision = jnp.any(pair_distance < params.collision_distance)
     # a robot whose body (radius robot_radius) reaches into the static cloud has hit an obstacle
-    obstacle_collision = jnp.any(moving & (diags.static_clearance < params.robot_radius))
+    obstacle_collision = jnp.any(controlled & (diags.static_clearance < params.robot_radius))
     collided = (robot_collision | obstacle_collision) & running
     first_collision = collided & ~(metrics.robot_collision | metrics.obstacle_collision)
     # the shared clock advances one control period per moving robot, in order
@@ -468,11 +562,12 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
 
     speed = jnp.linalg.norm(states.velocity, axis=-1)
     in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)
-    updated = metrics_lib.update_region_metrics(metrics, speed, in_region, moving)
+    updated = metrics_lib.update_region_metrics(metrics, speed, in_region, controlled)
     # without a stop at collision (the released code: judged afterwards) the run goes on and
     # finalize() turns it into a collision
     stopping = collided if config.stop_at_collision else jnp.asarray(False)
-    status = metrics_lib.next_status(metrics.status, non_finite, stopping, jnp.all(arrived))
+    status = metrics_lib.next_status(metrics.status, non_finite, stopping, jnp.all(arrived | replayed),
+                                     planning_failed)
     collided_before = metrics.robot_collision | metrics.obstacle_collision
     status_event = (status != metrics.status) & ~collided_before
     updated = updated._replace(
@@ -480,21 +575,22 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         robot_collision=metrics.robot_collision | (robot_collision & running),
         obstacle_collision=metrics.obstacle_collision | (obstacle_collision & running),
         event_step=jnp.where(status_event | first_collision, step_time_index, metrics.event_step),
-        arrival_step=jnp.where(newly_arrived, step_time_index, metrics.arrival_step),
-        arrival_clock=jnp.where(newly_arrived, arrival_clock, metrics.arrival_clock),
+        arrival_step=jnp.where(newly_arrived & ~replayed, step_time_index, metrics.arrival_step),
+        arrival_clock=jnp.where(newly_arrived & ~replayed, arrival_clock, metrics.arrival_clock),
         clock=metrics.clock + params.control_dt * jnp.sum(moving),
         min_robot_distance=jnp.where(
             running, jnp.minimum(metrics.min_robot_distance, jnp.min(pair_distance)), metrics.min_robot_distance
         ),
         min_obstacle_clearance=jnp.minimum(
-            metrics.min_obstacle_clearance, jnp.min(jnp.where(moving, diags.static_clearance, metrics_lib.NO_DISTANCE))
+            metrics.min_obstacle_clearance,
+            jnp.min(jnp.where(controlled, diags.static_clearance, metrics_lib.NO_DISTANCE)),
         ),
-        h_negative_steps=metrics.h_negative_steps + jnp.any(moving & (diags.barrier_value < 0)).astype(jnp.int32),
+        h_negative_steps=metrics.h_negative_steps + jnp.any(controlled & (diags.barrier_value < 0)).astype(jnp.int32),
         liveness_activations=metrics.liveness_activations + decision.flagged.astype(jnp.int32),
         qp_infeasible_steps=metrics.qp_infeasible_steps
-        + jnp.any(moving & ~diags.constraint_feasible).astype(jnp.int32),
+        + jnp.any(controlled & ~diags.constraint_feasible).astype(jnp.int32),
     )
-    new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1)
+    new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1, warm_start)
     record = None
     if config.record:
         record = StepRecord(states.position, states.velocity, diags.barrier_value, decision.flagged, arrived, status)
@@ -502,26 +598,36 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
 
 
 def initial_carry(positions: Array, config: SimConfig) -> RolloutCarry:
-    """All robots at rest at ``positions`` (k, 3)."""
+    """All robots at rest at ``positions`` (k, 3); MPC warm starts at zero input."""
     states = jax.vmap(rest_state)(positions)
+    horizon = config.mpc.horizon if config.method == "mpc_cbf" else 1
     return RolloutCarry(
         states=states,
         previous_positions=positions,
         arrived=jnp.zeros((config.num_robots,), bool),
         metrics=metrics_lib.initial_metrics(config.num_robots, positions.dtype),
         step=jnp.asarray(0, jnp.int32),
+        warm_start=jnp.zeros((config.num_robots, horizon, 2), positions.dtype),
     )
 
 
-def rollout(positions: Array, scenario: Scenario, params: SimParams, config: SimConfig):
+def rollout(positions: Array, scenario: Scenario, params: SimParams, config: SimConfig,
+            inputs: RunInputs | None = None):
     """Simulate one run from rest at ``positions`` (k, 3) for ``config.steps`` control steps.
 
+    ``inputs``: the run's :class:`RunInputs` (default :func:`empty_inputs`; ``method="mpnet"``
+    needs its planned paths). With ``replayed_robot`` >= 0 the run's LoL rollout
+    (:attr:`SimConfig.replay_source`) is simulated first and that robot replays its trajectory.
     Returns ``(metrics, final_states, records)``; ``records`` stacks :class:`StepRecord` over
     steps when ``config.record`` (else None).
     """
+    inputs = empty_inputs(positions) if inputs is None else inputs
+    if config.replayed_robot >= 0:
+        _, _, source = rollout(positions, scenario, params, config.replay_source, inputs)
+        inputs = inputs._replace(replay_position=source.position, replay_velocity=source.velocity)
 
     def scan_step(carry, _):
-        return control_step(carry, scenario, params, config)
+        return control_step(carry, scenario, params, config, inputs)
 
     carry, records = jax.lax.scan(scan_step, initial_carry(positions, config), None, length=config.steps)
     return metrics_lib.finalize(carry.metrics), carry.states, records

@@ -11,7 +11,11 @@ first thing). It
   Default location (``mc.compile_cache`` in ``conf/config.yaml``): ``$LPJAX_COMPILE_CACHE`` if set,
   else ``~/.cache/lpjax/jax-cache``; ``compile_cache=None`` or ``""`` turns it off.
 
-Config keys: ``mc.devices`` (int >= 0, 0 = all) and ``mc.compile_cache`` (path, or null / "" = off).
+- turns on double precision (``jax_enable_x64``) when a config asks for ``sim.dtype=float64``:
+  without it JAX silently makes every float64 array float32.
+
+Config keys: ``mc.devices`` (int >= 0, 0 = all), ``mc.compile_cache`` (path, or null / "" = off) and
+``sim.dtype``.
 """
 
 from __future__ import annotations
@@ -45,12 +49,13 @@ def _backend_running() -> bool:
     return bool(xla_bridge.backends_are_initialized())
 
 
-def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeSetup:
+def configure(devices: int = 0, compile_cache: str | None = DEFAULT, x64: bool = False) -> RuntimeSetup:
     """Set the device count and the persistent compilation cache; call before JAX starts.
 
     ``devices``: CPU devices to expose and shard over (0 = one per core; on a GPU all GPUs).
     ``compile_cache``: a directory, ``DEFAULT`` (see :func:`default_cache_dir`), or None / "" (off).
     If JAX is already running the device count stays as it is (batches use what exists).
+    ``x64``: enable float64 (needed by ``sim.dtype=float64``; never turned off once on).
     """
     import jax
 
@@ -61,6 +66,8 @@ def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeS
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
         # only the CPU platform reads this; a GPU stays the default backend
         jax.config.update("jax_num_cpu_devices", devices or cores)
+    if x64:
+        jax.config.update("jax_enable_x64", True)
     cache = default_cache_dir() if compile_cache == DEFAULT else (os.path.expanduser(compile_cache) if compile_cache else None)
     if cache:
         os.makedirs(cache, exist_ok=True)
@@ -73,10 +80,12 @@ def configure(devices: int = 0, compile_cache: str | None = DEFAULT) -> RuntimeS
     return RuntimeSetup(devices, cache, running)
 
 
-def configure_from_config(cfg) -> RuntimeSetup:
-    """:func:`configure` from a composed config's ``mc.devices`` and ``mc.compile_cache``."""
+def configure_from_config(cfg, x64: bool | None = None) -> RuntimeSetup:
+    """:func:`configure` from a composed config's ``mc.devices`` and ``mc.compile_cache``; float64
+    when ``x64`` (default: when its ``sim.dtype`` is float64)."""
     mc = cfg.mc
-    return configure(int(mc.get("devices", 0)), mc.get("compile_cache", DEFAULT))
+    x64 = cfg.sim.get("dtype", "float32") == "float64" if x64 is None else x64
+    return configure(int(mc.get("devices", 0)), mc.get("compile_cache", DEFAULT), x64)
 
 
 def configure_from_overrides(overrides: list[str]) -> RuntimeSetup | None:

@@ -27,7 +27,8 @@ class Scenario(NamedTuple):
     robot_sphere_unit (M, 3): unit-sphere sample pattern of a robot's cloud, scaled by the robot
     radius; region_lower, region_upper (3,) [m]: the constrained region (an axis-aligned box,
     +-inf for an unbounded axis) where speed metrics are taken; orca_obstacles: the static
-    spheres as RVO2 polygon obstacles, only for ``controller=orca`` (else None).
+    spheres as RVO2 polygon obstacles, only for ``controller=orca`` (else None); mpc_obstacles:
+    the static spheres as the MPC-CBF's discs, only for ``controller=mpc_cbf`` (else None).
     """
 
     starts: Array
@@ -37,6 +38,7 @@ class Scenario(NamedTuple):
     region_lower: Array
     region_upper: Array
     orca_obstacles: Any = None  # lpjax.baselines.orca.Obstacles of the static spheres (controller=orca)
+    mpc_obstacles: Any = None  # lpjax.baselines.mpc_cbf.DiscObstacles of the static spheres (controller=mpc_cbf)
 
 
 def _as_points(value, name: str) -> np.ndarray:

@@ -25,7 +25,7 @@ from omegaconf import MISSING, OmegaConf
 
 from lpjax.barrier import HESSIANS
 from lpjax.liveness import threshold_from_zeta
-from lpjax.rollout import DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
+from lpjax.rollout import DERIVATIVES, METHODS, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
 
 if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
     OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
@@ -154,9 +154,42 @@ class ScenarioSchema:
 @dataclass
 class ControllerSchema:
     name: str = key(MISSING)
-    method: str = key("livepoint", choices=("livepoint", "orca"),
-                      doc="livepoint: point-cloud CBF-QP (LivePoint, LoL); orca: RVO2's ORCA velocity planner")
+    method: str = key("livepoint", choices=METHODS,
+                      doc="livepoint: point-cloud CBF-QP (LivePoint, LoL, Single); orca: RVO2's ORCA velocity "
+                          "planner; mpc_cbf: the DCBF MPC of Zeng et al.; mpnet: MPNet paths, pure pursuit")
     liveness: bool = key(True, doc="apply the liveness step")
+    replayed_robot: int = key(-1, ge=-1, doc="-1, or the robot that replays its trajectory from the same run "
+                                             "under LoL (the Single baseline; static)")
+
+
+@dataclass
+class Mpc:
+    """MPC-CBF's parameters (``controller=mpc_cbf``; lpjax.baselines.mpc_cbf; Zeng et al.'s values)."""
+
+    dt: float = key(0.2, gt=0, dynamic=True, doc="[s] prediction step")
+    horizon: int = key(8, ge=1, doc="prediction steps N (static)")
+    gamma: float = key(0.4, gt=0, le=1, dynamic=True, doc="DCBF decay rate")
+    state_weight: float = key(10.0, ge=0, dynamic=True, doc="Q = state_weight I4")
+    terminal_weight: float = key(100.0, ge=0, dynamic=True, doc="P = terminal_weight I4")
+    input_weight: float = key(1.0, gt=0, dynamic=True, doc="R = input_weight I2")
+    max_acceleration: float = key(1.0, gt=0, dynamic=True, doc="[m/s^2] per axis")
+    max_speed: float = key(1.0, gt=0, dynamic=True, doc="[m/s] per axis")
+    slack_linear: float = key(1.0e4, gt=0, dynamic=True, doc="exact-penalty weight on the DCBF slacks")
+    slack_quadratic: float = key(1.0e2, gt=0, dynamic=True, doc="quadratic weight on the DCBF slacks")
+    sqp_iterations: int = key(3, ge=1, doc="SQP iterations per control step (static)")
+    qp_iterations: int = key(20, ge=1, doc="interior-point iterations per QP (static)")
+
+
+@dataclass
+class Mpnet:
+    """MPNet's parameters (``controller=mpnet``; lpjax.baselines.mpnet)."""
+
+    weights: Optional[str] = key(None, doc="trained weights (.npz); null: the committed ones")
+    growth_steps: int = key(80, ge=1, doc="states per bidirectional growth (static)")
+    replan_rounds: int = key(10, ge=0, doc="neural replanning rounds (static)")
+    margin: float = key(0.0, ge=0, doc="[m] clearance required beyond the collision radius (static)")
+    max_states: int = key(64, ge=2, doc="padded path length (static)")
+    lookahead: float = key(0.2, gt=0, dynamic=True, doc="[m] pure-pursuit lookahead along the path")
 
 
 @dataclass
@@ -268,6 +301,8 @@ class ConfigSchema:
     scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
     controller: ControllerSchema = field(default_factory=ControllerSchema)
     orca: Orca = field(default_factory=Orca)
+    mpc: Mpc = field(default_factory=Mpc)
+    mpnet: Mpnet = field(default_factory=Mpnet)
     fidelity: FidelitySchema = field(default_factory=FidelitySchema)
     sim: Sim = field(default_factory=Sim)
     plant: Plant = field(default_factory=Plant)
@@ -353,7 +388,7 @@ def _unwrap(annotation) -> tuple[Any, bool]:
 
 
 def _schema_classes():
-    return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, Orca, FidelitySchema, Sim,
+    return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, Orca, Mpc, Mpnet, FidelitySchema, Sim,
                                           Plant, Nominal, Tracking, Cbf, Liveness, Sensor, Metrics, Mc, ConfigSchema)}
 
 
@@ -510,6 +545,13 @@ def validate(cfg) -> None:
     centers, radii = data["scenario"]["obstacles"]["centers"], data["scenario"]["obstacles"]["radii"]
     if isinstance(radii, list) and len(radii) != len(centers):
         raise ConfigError(error_line("scenario.obstacles.radii", radii, f"one radius per centre ({len(centers)})"))
+    replayed, method = data["controller"]["replayed_robot"], data["controller"]["method"]
+    if replayed >= len(starts):
+        raise ConfigError(error_line("controller.replayed_robot", replayed,
+                                     f"-1 or a robot index in [0, {len(starts)}) (scenario.starts)"))
+    if replayed >= 0 and method != "livepoint":
+        raise ConfigError(error_line("controller.replayed_robot", replayed,
+                                     f"-1 with controller.method={method} (a replay needs method livepoint)"))
     runs = data["mc"]["runs"]
     if any(r > runs for r in data["record"]):
         raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))

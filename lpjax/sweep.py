@@ -336,7 +336,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     # mc.compile_cache) before the first computation below
     from lpjax.runtime import configure_from_config
 
-    configure_from_config(configs[0][0])
+    configure_from_config(configs[0][0], x64=any(cfg.sim.dtype == "float64" for cfg, _ in configs))
     try:
         total_runs = sum(len(plan.run) for plan in plans)
         frames, timings, records = [], [], []

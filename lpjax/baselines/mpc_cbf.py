@@ -15,7 +15,7 @@ x_1 .. x_N (x_0 the measured state, x_g = (goal, 0)):
          h_j(x_{k+1}) >= (1 - gamma) h_j(x_k) - s_k,  s_k >= 0,  k = 0..N-1, every obstacle j
 
 with h_j(x) = |p - c_j|^2 - r_j^2. Obstacles are discs: the scenario's static spheres with
-their radius inflated by the robot's radius (0.25 + 0.1), and the other robot (radius 0.1 +
+their radius inflated by the robot's radius (0.25 + 0.1), and every other robot (radius 0.1 +
 0.1) predicted at constant velocity over the horizon, c(k) = p_other + k dt v_other.
 
 Choices the paper leaves open, stated:
@@ -244,15 +244,21 @@ def obstacle_tracks(
     params: MPCParams,
     horizon: int,
 ) -> tuple[Array, Array, Array]:
-    """Centres (N + 1, M + 1, 2) over the horizon, inflated radii (M + 1,) and mask (M + 1,):
-    the static discs, then the other robot at constant velocity (last slot)."""
+    """Centres (N + 1, M + J, 2) over the horizon, inflated radii (M + J,) and mask (M + J,): the
+    static discs, then the J other robots at constant velocity (last slots). ``other_position``,
+    ``other_velocity``: (2,) / (3,) for one other robot or (J, 2) / (J, 3); ``other_present``: ()
+    or (J,) bool."""
     dtype = obstacles.centers.dtype
-    steps = jnp.arange(horizon + 1, dtype=dtype)[:, None] * params.dt
-    other = other_position[None, :2] + steps * other_velocity[None, :2]  # (N + 1, 2)
+    other_position = jnp.atleast_2d(other_position)[:, :2]
+    other_velocity = jnp.atleast_2d(other_velocity)[:, :2]
+    other_present = jnp.atleast_1d(jnp.asarray(other_present, bool))
+    steps = jnp.arange(horizon + 1, dtype=dtype)[:, None, None] * params.dt
+    others = other_position[None] + steps * other_velocity[None]  # (N + 1, J, 2)
     static = jnp.broadcast_to(obstacles.centers[None], (horizon + 1,) + obstacles.centers.shape)
-    centers = jnp.concatenate([static, other[:, None, :]], axis=1)
-    radii = jnp.concatenate([obstacles.radii + params.robot_radius, (params.other_radius + params.robot_radius)[None]])
-    mask = jnp.concatenate([obstacles.mask, jnp.asarray(other_present, bool)[None]])
+    centers = jnp.concatenate([static, others], axis=1)
+    other_radii = jnp.broadcast_to(params.other_radius + params.robot_radius, other_present.shape)
+    radii = jnp.concatenate([obstacles.radii + params.robot_radius, other_radii])
+    mask = jnp.concatenate([obstacles.mask, other_present])
     return centers, radii, mask
 
 

@@ -1,0 +1,103 @@
+"""The baselines as rollout controllers: controller=single (a replayed LoL robot), controller=mpc_cbf
+(the DCBF MPC flown by the force tracking) and their scoring."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from helpers import compose_config
+from lpjax import batching, metrics
+from lpjax import config as config_lib
+from lpjax.baselines import mpc_cbf
+from lpjax.rollout import initial_carry, mpc_command, rollout
+from lpjax.schema import ConfigError
+
+
+def build(*overrides):
+    cfg = compose_config(*overrides)
+    return cfg, config_lib.scenario_from_config(cfg), config_lib.sim_config_from_config(cfg), \
+        config_lib.sim_params_from_config(cfg)
+
+
+def simulate(scenario, params, config, runs):
+    seeds = np.arange(runs, dtype=np.uint32) + 11
+    noises = np.full(runs, 0.02, np.asarray(scenario.starts).dtype)
+    nominal = np.arange(runs) == 0
+    stacked = batching.stack_params([params], [runs])
+    return jax.tree.map(np.asarray, batching.simulate_chunk(seeds, noises, nominal, scenario, stacked, config))
+
+
+@pytest.mark.parametrize("name", ["doorway", "intersection"])
+def test_single_replays_the_lol_robot_and_flies_the_other_exactly_as_lol(name):
+    """The replayed robot follows its LoL trajectory, so the controlled robot, running LoL's controller,
+    sees what it saw under LoL: both trajectories equal LoL's (an independent check of the replay, the
+    ordering of the sequential step and the removal at arrival). Two programs may round differently
+    in the last place (XLA's FMA contraction), so the comparison is in float64 to 1e-9: a replay one
+    step off or a robot seen at the wrong time differs by ~1e-3 m."""
+    overrides = (f"scenario={name}", "sim.steps=160", "fidelity.stop_at_collision=false", "sim.dtype=float64")
+    _, scenario, single, params = build("controller=single", *overrides)
+    _, _, lol, _ = build("controller=lol", *overrides)
+    assert single.replayed_robot == 0 and not single.liveness
+    single_metrics, single_records = simulate(scenario, params, dataclasses.replace(single, record=True), 3)
+    lol_metrics, lol_records = simulate(scenario, params, dataclasses.replace(lol, record=True), 3)
+    np.testing.assert_allclose(single_records.position, lol_records.position, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(single_records.velocity, lol_records.velocity, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(single_metrics.min_robot_distance, lol_metrics.min_robot_distance, rtol=1e-9)
+    # only robot 1 is scored: the replayed sphere has no arrival or speed metrics of its own
+    assert np.all(single_metrics.arrival_step[:, 0] == -1)
+    assert np.all(single_metrics.region_speed_count[:, 0] == 0)
+    np.testing.assert_array_equal(single_metrics.arrival_step[:, 1], lol_metrics.arrival_step[:, 1])
+    np.testing.assert_allclose(single_metrics.region_speed_sum[:, 1], lol_metrics.region_speed_sum[:, 1], rtol=1e-9)
+
+
+def test_single_counts_contact_with_the_replayed_sphere_as_a_collision():
+    # the robots start 0.15 m apart (< collision distance 0.2): a collision at the first step
+    _, scenario, single, params = build("controller=single", "scenario.starts=[[0.4,0.0],[0.55,0.0]]",
+                                        "sim.steps=5")
+    out = jax.jit(lambda p: rollout(p, scenario, params, single)[0])(scenario.starts)
+    assert int(out.status) == metrics.COLLISION and bool(out.robot_collision) and int(out.event_step) == 0
+
+
+def test_replayed_robot_is_checked_against_the_scenario():
+    with pytest.raises(ConfigError, match=r"controller.replayed_robot=2: .*\[0, 2\)"):
+        compose_config("controller=single", "controller.replayed_robot=2")
+    with pytest.raises(ConfigError, match="controller.replayed_robot=0: .*method=orca"):
+        compose_config("controller=orca", "controller.replayed_robot=0")
+
+
+def test_mpc_rollout_command_is_the_mpc_solution_on_the_scenario_discs():
+    """The rollout's MPC force for a robot equals solve_mpc on the scenario's spheres (from the YAML) and
+    the other robot as a disc at its seen position and velocity; the warm start is the shifted solution."""
+    cfg, scenario, sim, params = build("controller=mpc_cbf", "scenario=doorway", "sim.dtype=float64")
+    carry = initial_carry(scenario.starts, sim)
+    velocities = jnp.array([[0.3, 0.5, 0.0], [-0.2, 0.6, 0.0]])
+    positions = scenario.starts + jnp.array([[0.0, 1.2, 0.0], [0.0, 1.3, 0.0]])
+    state = jax.tree.map(lambda x: x[1], carry.states)._replace(position=positions[1], velocity=velocities[1])
+    force, warm, feasible = jax.jit(lambda s: mpc_command(1, s, positions, velocities, jnp.array([True, True]),
+                                                          carry.warm_start[1], scenario, params, sim))(state)
+    centers = np.asarray(cfg.scenario.obstacles.centers, np.float64)
+    discs = mpc_cbf.make_disc_obstacles(centers, cfg.scenario.obstacles.radii, dtype=jnp.float64)
+    mpc_params = mpc_cbf.make_mpc_params(dtype=jnp.float64)
+    solution = jax.jit(lambda: mpc_cbf.solve_mpc(
+        positions[1], velocities[1], scenario.goals[1], positions[0], velocities[0], True, discs, mpc_params,
+        mpc_cbf.MPCConfig(), mpc_cbf.initial_warm_start(sim.mpc, jnp.float64)))()
+    mass, gravity = float(cfg.plant.mass), float(cfg.plant.gravity)
+    expected = np.concatenate([mass * np.asarray(solution.inputs[0]), [mass * gravity]])
+    np.testing.assert_allclose(np.asarray(force), expected, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(warm), np.asarray(mpc_cbf.shift_inputs(solution.inputs, 0.1)), atol=1e-15)
+    assert bool(feasible) == (int(solution.status) not in (mpc_cbf.CBF_RELAXED, mpc_cbf.FAILED))
+
+
+def test_mpc_flies_around_a_disc_to_its_goal_without_contact():
+    """One robot, one sphere just off the straight line to the goal: the MPC-CBF steers around it
+    (clearance to the sphere above the robot radius all along) and arrives (a physical check of the
+    closed loop on the quadrotor plant, not of the MPC in its own model)."""
+    _, scenario, sim, params = build(
+        "controller=mpc_cbf", "scenario=forest", "scenario.starts=[[0.0,0.0]]", "scenario.goals=[[0.0,3.0]]",
+        "scenario.obstacles.centers=[[0.05,1.5]]", "scenario.obstacles.radii=0.25", "sim.steps=500")
+    out = jax.jit(lambda p: rollout(p, scenario, params, sim)[0])(scenario.starts)
+    assert int(out.status) == metrics.SUCCESS, metrics.STATUS_NAMES[int(out.status)]
+    assert float(out.min_obstacle_clearance) > 0.1
