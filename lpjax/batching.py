@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lpjax.rollout import SimConfig, SimParams, rollout
+from lpjax.rollout import RunInputs, SimConfig, SimParams, rollout
 from lpjax.runtime import shard_devices
 from lpjax.scenario import Scenario, initial_positions
 
@@ -33,20 +33,26 @@ TRACE_COUNT = {"rollout": 0}
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams, config: SimConfig):
-    """Run a chunk: seeds (C,) uint32, noises (C,), nominal (C,) bool, params with leading axis C.
+def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams, config: SimConfig,
+                   inputs: RunInputs | None = None):
+    """Run a chunk: seeds (C,) uint32, noises (C,), nominal (C,) bool, params with leading axis C,
+    ``inputs``: the runs' :class:`~lpjax.rollout.RunInputs` with leading axis C (None: none needed).
 
     Returns the per-run metrics (and records when ``config.record``), leaves with leading axis C.
     The program runs on the device its inputs are on.
     """
     TRACE_COUNT["rollout"] += 1
 
-    def one(seed, noise, is_nominal, run_params):
+    def one(seed, noise, is_nominal, run_params, run_inputs):
         positions = initial_positions(scenario.starts, seed, noise.astype(scenario.starts.dtype), is_nominal)
-        metrics, _, records = rollout(positions, scenario, run_params, config)
+        metrics, _, records = rollout(positions, scenario, run_params, config, run_inputs)
         return metrics, records
 
-    return jax.vmap(one)(seeds, noises, nominal, params)
+    return jax.vmap(one)(seeds, noises, nominal, params, inputs)
+
+
+#: Host-side inputs of a chunk: (seeds (C,), noises (C,), nominal (C,)) -> RunInputs with leading axis C.
+InputsFn = Callable[[np.ndarray, np.ndarray, np.ndarray], RunInputs]
 
 
 def iterate_chunks(
@@ -59,12 +65,15 @@ def iterate_chunks(
     chunk: int,
     progress: Callable[[int], None] | None = None,
     devices: int | None = None,
+    run_inputs: InputsFn | None = None,
 ) -> Iterator[tuple[int, int, object]]:
     """Yield ``(start, stop, outputs)`` per chunk (outputs as numpy, padding dropped).
 
     ``devices``: how many devices to split each chunk over (None: as configured by
-    :func:`lpjax.runtime.configure`, all by default; 0: all). Only one chunk's outputs are held
-    at a time; what the caller keeps is up to it.
+    :func:`lpjax.runtime.configure`, all by default; 0: all). ``run_inputs``: computes the chunk's
+    per-run inputs on the host before it is dispatched (e.g. MPNet's plans,
+    :func:`lpjax.config.run_inputs_from_config`). Only one chunk's outputs are held at a time;
+    what the caller keeps is up to it.
     """
     total = len(seeds)
     targets = shard_devices(devices)
@@ -77,13 +86,15 @@ def iterate_chunks(
     for start in range(0, total, step):
         stop = min(start + step, total)
         index = np.arange(start, start + chunk).clip(max=total - 1)  # pad with the last run
-        host = (seeds[index], noises[index], nominal[index], jax.tree.map(lambda x: np.asarray(x)[index], params))
+        inputs = None if run_inputs is None else run_inputs(seeds[index], noises[index], nominal[index])
+        host = (seeds[index], noises[index], nominal[index], jax.tree.map(lambda x: np.asarray(x)[index], params),
+                inputs)
         def dispatch(i):
             device = targets[i]
             part = jax.device_put(jax.tree.map(lambda x: x[i * share:(i + 1) * share], host), device)
             if device not in placed_scenario:
                 placed_scenario[device] = jax.device_put(scenario, device)
-            return simulate_chunk(part[0], part[1], part[2], placed_scenario[device], part[3], config)
+            return simulate_chunk(part[0], part[1], part[2], placed_scenario[device], part[3], config, part[4])
 
         # every device's share is dispatched before any is waited for, so they run at the same time;
         # from threads, so that the first chunk's per-device compilations overlap too
