@@ -2,9 +2,13 @@
 
 Where it runs: planning is done on the host, once per robot at the start of a run (and again
 whenever the caller asks for a re-plan), not inside the jitted rollout; the jitted pieces are the
-encoder, and the bidirectional growth (a ``lax.scan`` of fixed length over fixed-size trees,
-vmapped over the segments being replanned). The path it returns is tracked in the rollout by the
-pure-JAX :func:`lpjax.baselines.mpnet.reference.path_velocity_reference`.
+encoder, and the bidirectional growth (a ``lax.while_loop`` over fixed-size trees that stops at
+the join, vmapped over segments). :func:`plan_many` plans many problems in lockstep: the encoder
+and the growths of all problems share calls of fixed size (``_ENCODE_BATCH`` clouds,
+``_GROWTH_BATCH`` segments; one compiled program each), and as a row's result depends only on that
+row, a plan does not depend on the problems planned with it. :func:`plan` is one problem. The path
+is tracked in the rollout by the pure-JAX
+:func:`lpjax.baselines.mpnet.reference.path_velocity_reference`.
 
 Algorithm (Qureshi et al., T-RO 2020, MPNet with neural replanning):
 
@@ -12,8 +16,9 @@ Algorithm (Qureshi et al., T-RO 2020, MPNet with neural replanning):
 2. Bidirectional growth from start (tree A) and goal (tree B), alternating: the planner net maps
    (Z, end of the growing tree, end of the other tree) to a new state appended to the growing tree,
    until a straight segment joins the two ends (the steer-to check) or ``growth_steps`` states
-   (80) have been generated. Dropout is on, so every call is a sample. The direct start-goal
-   segment is tried first.
+   (80) have been generated. Dropout is on, so every call is a sample: growth j of round r uses
+   the plan's key folded with r, then j. The direct start-goal segment is tried first (exact
+   float64 check; a free one is the path, with no growth).
 3. Path = A followed by B reversed (if the trees never joined, the join is just an infeasible
    segment, left to replanning). Lazy states contraction removes every state that a later state can
    be reached from directly.
@@ -45,8 +50,6 @@ from lpjax.baselines.mpnet.collision import path_clearance_np, points_clearance_
 from lpjax.baselines.mpnet.data import inflated_radii
 from lpjax.baselines.mpnet.maps import WORKSPACE_LOWER, WORKSPACE_UPPER, DiscMap, boundary_cloud, with_robot_discs
 from lpjax.baselines.mpnet.rrt_star import lazy_states_contraction
-
-_SEGMENT_BATCH = 8  # replanned segments per vmapped growth call (one compiled shape)
 
 
 class MPNetWeights(NamedTuple):
@@ -113,71 +116,108 @@ def grow(
     lengths = jnp.ones(2, jnp.int32)
     joined = segment_free(start, goal, centers, inflated, mask)
 
-    def body(carry, k):
-        trees, lengths, joined = carry
+    def body(carry):
+        trees, lengths, joined, k = carry
         turn = k % 2
         end_grow = trees[turn, lengths[turn] - 1]
         end_other = trees[1 - turn, lengths[1 - turn] - 1]
         new = networks.planner_step(planner, latent, end_grow, end_other, jax.random.fold_in(key, k))
         new = jnp.clip(new, lower, upper).astype(dtype)
-        active = ~joined
-        trees = trees.at[turn, lengths[turn]].set(jnp.where(active, new, trees[turn, lengths[turn]]))
-        lengths = lengths.at[turn].add(active.astype(jnp.int32))
-        joined = joined | (active & segment_free(new, end_other, centers, inflated, mask))
-        return (trees, lengths, joined), None
+        trees = trees.at[turn, lengths[turn]].set(new)
+        lengths = lengths.at[turn].add(1)
+        joined = segment_free(new, end_other, centers, inflated, mask)
+        return trees, lengths, joined, k + 1
 
-    (trees, lengths, joined), _ = jax.lax.scan(body, (trees, lengths, joined), jnp.arange(steps))
+    # stop at the join: most growths join after a few states (vmapped, the loop runs while any row
+    # grows, and a finished row's carry is left as it is, so a row's result is its own)
+    trees, lengths, joined, _ = jax.lax.while_loop(
+        lambda carry: ~carry[2] & (carry[3] < steps), body, (trees, lengths, joined, jnp.asarray(0, jnp.int32))
+    )
     return trees, lengths, joined
 
 
+# Fixed call shapes: one compiled program each, and a row's result depends only on that row (not on
+# how many other plans share the call), so a plan does not depend on the batch it is planned in.
+_GROWTH_BATCH = 8  # segments per vmapped growth call (measured: larger blocks were no faster)
+_ENCODE_BATCH = 8  # point clouds per encoder call
+
+
+class PlanProblem(NamedTuple):
+    """One planning problem: disc_map; start, goal (2,) [m]; key (a JAX PRNG key, the plan's
+    dropout samples: same key, same plan)."""
+
+    disc_map: DiscMap
+    start: np.ndarray
+    goal: np.ndarray
+    key: Array
+
+
 @jax.jit
-def _encode(encoder, cloud):
-    return networks.encode(encoder, cloud)
+def _encode_block(encoder, clouds):
+    return networks.encode(encoder, clouds)
 
 
-def _grow_batch(steps: int):
-    def one(p, z, s, g, c, r, m, k):
-        return grow(p, z, s, g, c, r, m, k, steps)
+def _encode_many(weights: MPNetWeights, clouds: np.ndarray) -> np.ndarray:
+    """Latents (n, LATENT_SIZE) float32 of clouds (n, CLOUD_POINTS, 2), in blocks of ``_ENCODE_BATCH``."""
+    out = []
+    for first in range(0, clouds.shape[0], _ENCODE_BATCH):
+        block = clouds[first : first + _ENCODE_BATCH]
+        real = block.shape[0]
+        block = np.concatenate([block, np.repeat(block[-1:], _ENCODE_BATCH - real, 0)]).astype(np.float32)
+        out.append(np.asarray(_encode_block(weights.encoder, block))[:real])
+    return np.concatenate(out)
 
-    return jax.jit(jax.vmap(one, in_axes=(None, None, 0, 0, None, None, None, 0)))
+
+def _grow_rows(steps: int):
+    def one(planner, latent, start, goal, centers, inflated, mask, key_data, round_index, segment):
+        # the growth's key: the plan's key, folded with the replanning round and the segment's index
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.wrap_key_data(key_data), round_index), segment)
+        return grow(planner, latent, start, goal, centers, inflated, mask, key, steps)
+
+    return jax.jit(jax.vmap(one, in_axes=(None,) + (0,) * 9))
 
 
 _GROWERS: dict = {}
 
 
-def _grow_segments(
-    weights: MPNetWeights,
-    latent,
-    starts: np.ndarray,
-    goals: np.ndarray,
-    disc_map: DiscMap,
-    inflated: np.ndarray,
-    key,
-    steps: int,
-) -> list[tuple[np.ndarray, bool]]:
-    """Grow between each starts[i] -> goals[i]; returns (states (n, 2) from start to goal, joined)."""
+class _Segment(NamedTuple):
+    plan: int  # index of the problem
+    round_index: int  # 0: the first growth, r: replanning round r
+    segment: int  # index of the segment within the plan's path at that round
+    start: np.ndarray  # (2,) [m]
+    goal: np.ndarray  # (2,) [m]
+
+
+def _grow_segments(weights: MPNetWeights, segments: list[_Segment], latents, maps, inflated, key_data, steps: int):
+    """Grow every segment (any mix of plans) in calls of ``_GROWTH_BATCH`` rows; returns, per
+    segment, (states (n, 2) float64 from its start to its goal, joined)."""
     if steps not in _GROWERS:
-        _GROWERS[steps] = _grow_batch(steps)
+        _GROWERS[steps] = _grow_rows(steps)
     grower = _GROWERS[steps]
-    centers = disc_map.centers.astype(np.float32)
-    radii = inflated.astype(np.float32)
     out = []
-    for first in range(0, starts.shape[0], _SEGMENT_BATCH):
-        s = starts[first : first + _SEGMENT_BATCH]
-        g = goals[first : first + _SEGMENT_BATCH]
-        real = s.shape[0]
-        pad = _SEGMENT_BATCH - real
-        s = np.concatenate([s, np.repeat(s[-1:], pad, 0)]).astype(np.float32)
-        g = np.concatenate([g, np.repeat(g[-1:], pad, 0)]).astype(np.float32)
-        keys = jax.random.split(jax.random.fold_in(key, first), _SEGMENT_BATCH)
+    for first in range(0, len(segments), _GROWTH_BATCH):
+        block = segments[first : first + _GROWTH_BATCH]
+        rows = block + [block[-1]] * (_GROWTH_BATCH - len(block))  # padding rows, results dropped
+        plans = np.array([s.plan for s in rows])
         trees, lengths, joined = jax.device_get(
-            grower(weights.planner, latent, s, g, centers, radii, disc_map.mask, keys)
+            grower(
+                weights.planner,
+                latents[plans],
+                np.stack([s.start for s in rows]).astype(np.float32),
+                np.stack([s.goal for s in rows]).astype(np.float32),
+                np.stack([maps[p].centers for p in plans]).astype(np.float32),
+                inflated[plans].astype(np.float32),
+                np.stack([maps[p].mask for p in plans]),
+                key_data[plans],
+                np.array([s.round_index for s in rows], np.int32),
+                np.array([s.segment for s in rows], np.int32),
+            )
         )
-        for i in range(real):
+        for i, s in enumerate(block):
             forward = trees[i, 0, : lengths[i, 0]]
             backward = trees[i, 1, : lengths[i, 1]][::-1]
             states = np.concatenate([forward, backward]).astype(np.float64)
-            states[0], states[-1] = starts[first + i], goals[first + i]  # exact ends (float32 above)
+            states[0], states[-1] = s.start, s.goal  # exact ends (float32 above)
             out.append((states, bool(joined[i])))
     return out
 
@@ -186,55 +226,109 @@ def _in_workspace(points: np.ndarray) -> np.ndarray:
     return np.all((points >= WORKSPACE_LOWER) & (points <= WORKSPACE_UPPER), axis=-1)
 
 
+def _key_data(key) -> np.ndarray:
+    key = jnp.asarray(key)
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        key = jax.random.key_data(key)
+    key = np.asarray(key)
+    if key.shape != (2,) or key.dtype != np.uint32:
+        raise ValueError(f"key: shape {key.shape} dtype {key.dtype} is not a threefry key (jax.random.key(seed))")
+    return key
+
+
+def plan_many(
+    weights: MPNetWeights, problems, config: PlannerConfig = PlannerConfig(), key_data: np.ndarray | None = None
+) -> list[PlanResult]:
+    """Plan every :class:`PlanProblem` of ``problems``, in lockstep: the encoder and the growths of
+    all problems share calls (fixed-size blocks), the contraction and the checks run per problem
+    on the host (NumPy float64). Each result depends only on its own problem and key.
+
+    ``key_data`` (n, 2) uint32 may replace the problems' keys (the raw data of threefry keys, as
+    ``jax.random.key_data`` gives), to avoid one device round trip per key.
+    """
+    problems = list(problems)
+    count = len(problems)
+    if key_data is None:
+        key_data = np.stack([_key_data(p.key) for p in problems]) if count else np.zeros((0, 2), np.uint32)
+    key_data = np.asarray(key_data, np.uint32).reshape(count, 2)
+    maps = [p.disc_map for p in problems]
+    starts = [np.asarray(p.start, np.float64).reshape(2) for p in problems]
+    goals = [np.asarray(p.goal, np.float64).reshape(2) for p in problems]
+    inflated = np.stack([inflated_radii(m, config.margin) for m in maps]) if count else np.zeros((0, 0))
+    real = [(m.centers[m.mask], inflated[i][m.mask]) for i, m in enumerate(maps)]
+
+    def point_free(i, points):
+        return (points_clearance_np(points, *real[i]) >= 0) & _in_workspace(points)
+
+    def succeeded(i, path, rounds):
+        clearance = path_clearance_np(path, *real[i])
+        if np.all(clearance >= 0) and np.all(_in_workspace(path)):
+            return PlanResult(path, True, "", rounds, int(growths[i]), float(clearance.min()))
+        return None
+
+    results: list[PlanResult | None] = [None] * count
+    growths = np.zeros(count, int)
+    for i in range(count):
+        for name, point in (("start", starts[i]), ("goal", goals[i])):
+            if results[i] is None and not point_free(i, point[None])[0]:
+                reason = f"{name} in collision or outside the workspace"
+                results[i] = PlanResult(None, False, reason, 0, 0, float("nan"))
+        if results[i] is None:  # the direct connection first (exact, float64)
+            results[i] = succeeded(i, np.stack([starts[i], goals[i]]), 0)
+    pending = [i for i in range(count) if results[i] is None]
+    if not pending:
+        return results
+    latents = np.zeros((count, networks.LATENT_SIZE), np.float32)
+    latents[pending] = _encode_many(weights, np.stack([boundary_cloud(maps[i]) for i in pending]))
+
+    def grow_all(segments):
+        for s in segments:
+            growths[s.plan] += 1
+        return _grow_segments(weights, segments, latents, maps, inflated, key_data, config.growth_steps)
+
+    first = grow_all([_Segment(i, 0, 0, starts[i], goals[i]) for i in pending])
+    paths = {i: states for i, (states, _) in zip(pending, first)}
+    for round_index in range(config.replan_rounds + 1):
+        replanned = []
+        for i in pending:
+            path = lazy_states_contraction(paths[i], *real[i])
+            results[i] = succeeded(i, path, round_index)
+            if results[i] is not None:
+                continue
+            if round_index == config.replan_rounds:
+                reason = f"no collision-free path after {config.replan_rounds} replanning rounds"
+                results[i] = PlanResult(None, False, reason, config.replan_rounds, int(growths[i]), float("nan"))
+                continue
+            # states in collision can be the end of no free segment: drop them (never start or goal)
+            keep = point_free(i, path)
+            keep[0] = keep[-1] = True
+            paths[i] = path[keep]
+            replanned.append(i)
+        pending = replanned
+        if not pending:
+            break
+        bad = {i: np.flatnonzero(path_clearance_np(paths[i], *real[i]) < 0) for i in pending}
+        segments = [
+            _Segment(i, round_index + 1, j, paths[i][b], paths[i][b + 1]) for i in pending for j, b in enumerate(bad[i])
+        ]
+        grown = iter(grow_all(segments))
+        for i in pending:  # splice each plan's new states in, in segment order
+            path, pieces, previous = paths[i], [paths[i][:1]], 0
+            for b in bad[i]:
+                states, _ = next(grown)
+                pieces.append(path[previous + 1 : b + 1])
+                pieces.append(states[1:-1])
+                previous = b
+            pieces.append(path[previous + 1 :])
+            paths[i] = np.concatenate(pieces)
+    return results
+
+
 def plan(
     weights: MPNetWeights, disc_map: DiscMap, start, goal, key: Array, config: PlannerConfig = PlannerConfig()
 ) -> PlanResult:
     """Plan a path from ``start`` to ``goal`` ((2,) [m]) among the discs of ``disc_map``."""
-    start = np.asarray(start, np.float64).reshape(2)
-    goal = np.asarray(goal, np.float64).reshape(2)
-    centers = disc_map.centers[disc_map.mask]
-    inflated = inflated_radii(disc_map, config.margin)
-    real_inflated = inflated[disc_map.mask]
-
-    def point_free(points):
-        return (points_clearance_np(points, centers, real_inflated) >= 0) & _in_workspace(points)
-
-    for name, point in (("start", start), ("goal", goal)):
-        if not point_free(point[None])[0]:
-            return PlanResult(None, False, f"{name} in collision or outside the workspace", 0, 0, float("nan"))
-    latent = _encode(weights.encoder, jnp.asarray(boundary_cloud(disc_map), jnp.float32))
-    growths = 0
-    ((path, _),) = _grow_segments(
-        weights, latent, start[None], goal[None], disc_map, inflated, jax.random.fold_in(key, 0), config.growth_steps
-    )
-    growths += 1
-    for round_index in range(config.replan_rounds + 1):
-        path = lazy_states_contraction(path, centers, real_inflated)
-        clearance = path_clearance_np(path, centers, real_inflated)
-        if np.all(clearance >= 0) and np.all(_in_workspace(path)):
-            return PlanResult(path, True, "", round_index, growths, float(clearance.min()))
-        if round_index == config.replan_rounds:
-            break
-        # states in collision can be the end of no free segment: drop them (never start or goal)
-        keep = point_free(path)
-        keep[0] = keep[-1] = True
-        path = path[keep]
-        clearance = path_clearance_np(path, centers, real_inflated)
-        bad = np.flatnonzero(clearance < 0)
-        key_round = jax.random.fold_in(key, round_index + 1)
-        grown = _grow_segments(
-            weights, latent, path[bad], path[bad + 1], disc_map, inflated, key_round, config.growth_steps
-        )
-        growths += len(bad)
-        pieces, previous = [path[:1]], 0
-        for segment, (states, _) in zip(bad, grown):
-            pieces.append(path[previous + 1 : segment + 1])
-            pieces.append(states[1:-1])
-            previous = segment
-        pieces.append(path[previous + 1 :])
-        path = np.concatenate(pieces)
-    reason = f"no collision-free path after {config.replan_rounds} replanning rounds"
-    return PlanResult(None, False, reason, config.replan_rounds, growths, float("nan"))
+    return plan_many(weights, [PlanProblem(disc_map, start, goal, key)], config)[0]
 
 
 def plan_for_robot(
