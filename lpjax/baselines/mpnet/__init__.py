@@ -10,7 +10,8 @@ Modules, one concept each:
 - :mod:`~lpjax.baselines.mpnet.networks` -- the contractive autoencoder and the planner MLP;
 - :mod:`~lpjax.baselines.mpnet.train` -- ``python -m lpjax.baselines.mpnet.train``;
 - :mod:`~lpjax.baselines.mpnet.planner` -- bidirectional neural planning, lazy states contraction,
-  replanning; :func:`~lpjax.baselines.mpnet.planner.plan_for_robot` for the scenarios;
+  replanning, many problems in lockstep; :func:`~lpjax.baselines.mpnet.planner.plan_for_robot` for the scenarios;
+- :mod:`~lpjax.baselines.mpnet.run_plans` -- plans for a batch of rollout runs (padded, masked);
 - :mod:`~lpjax.baselines.mpnet.reference` -- a planned path -> a velocity reference (pure pursuit);
 - :mod:`~lpjax.baselines.mpnet.evaluate` -- ``python -m lpjax.baselines.mpnet.evaluate``.
 

@@ -10,6 +10,11 @@ straight start-goal segment is not free (the non-trivial ones).
 
 Scenarios (doorway, intersection): each robot plans from its start to its goal with the other robot a
 static disc (r = 0.1 m) at its start, ``--scenario-trials`` times with different dropout seeds.
+
+Rollout plans (``--runs N``): runs 1..N of ``--mc-seed`` as a sweep draws them (``run_seed``, starts
+jittered by ``initial_positions`` with ``--init-noise``), planned by
+:func:`~lpjax.baselines.mpnet.run_plans.plan_runs` in chunks of ``--chunk`` runs after one warm-up
+chunk: robots and runs planned, the failure reasons, the longest path, the planning time per plan.
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ from lpjax.baselines.mpnet.data import inflated_radii, make_maps_and_problems, s
 from lpjax.baselines.mpnet.maps import scenario_map, with_robot_discs
 from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights, plan, plan_for_robot
 from lpjax.baselines.mpnet.rrt_star import RRTStarConfig
+from lpjax.baselines.mpnet.run_plans import plan_runs, start_positions
 
 
 def held_out(weights, seed: int, problems: int, config: PlannerConfig, rrt_iterations: int) -> dict:
@@ -73,6 +79,36 @@ def scenario_rates(weights, name: str, trials: int, config: PlannerConfig) -> di
     return out
 
 
+def rollout_plan_rates(weights, name: str, runs: int, chunk: int, noise: float, mc_seed: int,
+                       config: PlannerConfig) -> dict:
+    import jax.numpy as jnp
+
+    from lpjax.scenario import run_seed
+
+    static_map, starts, goals = scenario_map(name)
+    starts3, goals3 = np.c_[starts, np.zeros(len(starts))], np.c_[goals, np.zeros(len(goals))]
+    seeds = np.array([run_seed(mc_seed, r) for r in range(1, runs + 1)], np.uint32)
+    positions = start_positions(jnp.asarray(starts3, jnp.float32), seeds, np.full(runs, noise), np.zeros(runs, bool))
+    plan_runs(weights, static_map, positions[:chunk], goals3, seeds[:chunk], config)  # warm-up: compile
+    seconds, planned, lengths, reasons = 0.0, [], [], set()
+    for first in range(0, runs, chunk):
+        plans = plan_runs(weights, static_map, positions[first : first + chunk], goals3, seeds[first : first + chunk],
+                          config)
+        seconds += plans.plan_s
+        planned.append(plans.planned)
+        lengths.append(plans.mask.sum(-1)[plans.planned])
+        reasons |= {reason for row in plans.reasons for reason in row if reason}
+    planned = np.concatenate(planned)
+    lengths = np.concatenate(lengths)
+    return {
+        "runs": runs, "chunk": chunk, "init_noise": noise,
+        "robots_planned": int(planned.sum()), "robots": int(planned.size),
+        "planned_per_robot": planned.sum(0).tolist(), "runs_all_planned": int(planned.all(1).sum()),
+        "max_states": int(lengths.max()) if lengths.size else 0, "failure_reasons": sorted(reasons),
+        "seconds_per_plan": seconds / planned.size,
+    }
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m lpjax.baselines.mpnet.evaluate", description=__doc__.split("\n")[0]
@@ -83,8 +119,16 @@ def main(argv=None) -> int:
     parser.add_argument("--rrt-iterations", type=int, default=1000)
     parser.add_argument("--replan-rounds", type=int, default=PlannerConfig.replan_rounds)
     parser.add_argument("--weights", default=None)
+    parser.add_argument("--runs", type=int, default=0, help="rollout plans of runs 1..RUNS (0: skip)")
+    parser.add_argument("--chunk", type=int, default=26)
+    parser.add_argument("--init-noise", type=float, default=0.02)
+    parser.add_argument("--mc-seed", type=int, default=0)
     args = parser.parse_args(argv)
-    for name in ("problems", "scenario_trials", "rrt_iterations"):
+    if args.chunk < 1:
+        parser.error(f"--chunk: {args.chunk} is not >= 1")
+    if args.init_noise < 0:
+        parser.error(f"--init-noise: {args.init_noise} is not >= 0")
+    for name in ("problems", "scenario_trials", "rrt_iterations", "runs"):
         if getattr(args, name) < 0:
             parser.error(f"--{name.replace('_', '-')}: {getattr(args, name)} is not >= 0")
     weights = load_weights(args.weights)
@@ -95,6 +139,11 @@ def main(argv=None) -> int:
     if args.scenario_trials:
         for name in ("doorway", "intersection"):
             report[name] = scenario_rates(weights, name, args.scenario_trials, config)
+    if args.runs:
+        for name in ("doorway", "intersection"):
+            report[f"{name}_rollout_plans"] = rollout_plan_rates(
+                weights, name, args.runs, args.chunk, args.init_noise, args.mc_seed, config
+            )
     print(json.dumps(report, indent=1))
     return 0
 

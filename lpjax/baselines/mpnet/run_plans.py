@@ -35,8 +35,8 @@ from lpjax.baselines.mpnet.planner import MPNetWeights, PlannerConfig, PlanProbl
 from lpjax.baselines.mpnet.reference import pad_path
 from lpjax.scenario import initial_positions
 
-#: States per padded path. Measured (committed weights, 50 jittered runs x 2 robots per scenario):
-#: at most 5 states in the doorway, 2 in the intersection (a straight corridor).
+#: States per padded path. Measured (committed weights, runs 1..256 of seed 0, init_noise 0.02, and
+#: runs 1..50 at 0.01): at most 4 states in the doorway, 2 in the intersection (a straight corridor).
 DEFAULT_MAX_STATES = 16
 #: Folded into the run's key before the robot index (an arbitrary constant, "MPNT").
 PLANNER_STREAM = 0x4D504E54
