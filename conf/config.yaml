@@ -58,8 +58,8 @@ mpnet:                 # controller=mpnet: MPNet (lpjax.baselines.mpnet)
   growth_steps: 80     # states per bidirectional growth
   replan_rounds: 10
   margin: 0.0          # [m] clearance required beyond the collision radius
-  max_states: 64       # padded path length
-  lookahead: 0.2       # [m] pure-pursuit lookahead
+  max_states: 16       # padded path length (the longest plan measured: 4 states)
+  lookahead: 0.4       # [m] pure-pursuit lookahead along the path (the nominal LQR pulls toward its closest point)
 
 tracking:
   attitude_gain: 0.08    # K_R

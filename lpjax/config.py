@@ -165,3 +165,48 @@ def orca_params(cfg: DictConfig, dtype):
     return make_params(len(cfg.scenario.starts), radius=float(o.radius), max_speed=float(o.max_speed),
                        neighbor_dist=float(o.neighbor_dist), time_horizon=float(o.time_horizon),
                        time_step=float(cfg.sim.control_dt), time_horizon_obst=float(o.time_horizon_obst), dtype=dtype)
+
+
+def run_inputs_from_config(cfg: DictConfig, scenario: Scenario):
+    """The host-side per-chunk inputs a controller needs before its rollout, or None.
+
+    ``controller=mpnet``: a callable (seeds, noises, nominal) -> :class:`~lpjax.rollout.RunInputs`
+    planning every robot of every run with MPNet (:func:`lpjax.baselines.mpnet.run_plans.plan_runs`:
+    the configured spheres cut by the flight plane, the other robots as static discs at their starts).
+    Its ``stats`` dict accumulates ``plan_s`` (seconds spent planning), ``plans`` and ``failed`` (robots;
+    the runs that pad a chunk included).
+    """
+    if cfg.controller.get("method", "livepoint") != "mpnet":
+        return None
+    from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights
+    from lpjax.baselines.mpnet.run_plans import disc_map_from_spheres, plan_runs, start_positions
+    from lpjax.rollout import RunInputs
+
+    m = cfg.mpnet
+    try:
+        weights = load_weights(m.weights)
+    except (FileNotFoundError, KeyError, ValueError) as error:
+        raise ConfigError(f"mpnet.weights={m.weights!r}: {error}") from None
+    s = cfg.scenario
+    radii = OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(s.obstacles.radii) else s.obstacles.radii
+    centers, radii = obstacle_spheres(OmegaConf.to_container(s.obstacles.centers), radii)
+    starts = np.asarray(scenario.starts)
+    static_map = disc_map_from_spheres(centers, radii, float(starts[0, 2]))
+    planner = PlannerConfig(growth_steps=int(m.growth_steps), replan_rounds=int(m.replan_rounds), margin=float(m.margin))
+    goals = np.asarray(scenario.goals, np.float64)
+    dtype = starts.dtype
+    stats = {"plan_s": 0.0, "plans": 0, "failed": 0}
+
+    def plan(seeds, noises, nominal):
+        positions = start_positions(scenario.starts, seeds, noises, nominal)
+        plans = plan_runs(weights, static_map, positions, goals, seeds, planner, int(m.max_states),
+                          float(cfg.sensor.robot_radius))
+        stats["plan_s"] += plans.plan_s
+        stats["plans"] += plans.planned.size
+        stats["failed"] += int((~plans.planned).sum())
+        runs, k = plans.planned.shape
+        no_replay = np.zeros((runs, 1, k, 3), dtype)
+        return RunInputs(plans.states.astype(dtype), plans.mask, plans.planned, no_replay, no_replay)
+
+    plan.stats = stats
+    return plan

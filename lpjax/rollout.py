@@ -31,7 +31,7 @@ from lpjax import metrics as metrics_lib
 from lpjax import nearest as nearest_lib
 from lpjax.baselines import mpc_cbf as mpc_lib
 from lpjax.baselines import orca as orca_lib
-from lpjax.baselines.mpnet.reference import path_velocity_reference
+from lpjax.baselines.mpnet.reference import path_tracking_reference
 from lpjax.cloud import PointCloud
 from lpjax.liveness import (
     deadlock_flag,
@@ -270,11 +270,11 @@ def robot_command(
 ):
     """Thrust, moment and diagnostics of robot ``robot`` in ``state``.
 
-    ``method="livepoint"``: the nominal force filtered by the point-cloud CBF-QP; ``"orca"`` and
-    ``"mpnet"``: the force that tracks ``velocity_command`` (2,) (the robot's ORCA velocity, or
-    its planned path's pure-pursuit velocity) with the nominal velocity law, no CBF (the barrier is
-    still evaluated, for the metrics); ``"mpc_cbf"``: ``force_command`` (3,) [N], the MPC's
-    (:func:`mpc_command`), ``command_feasible`` False when its DCBF had to be relaxed.
+    ``method="livepoint"``: the nominal force filtered by the point-cloud CBF-QP; ``"orca"``: the
+    force that tracks ``velocity_command`` (2,) (the robot's ORCA velocity) with the nominal
+    velocity law, no CBF (the barrier is still evaluated, for the metrics); ``"mpc_cbf"`` and
+    ``"mpnet"``: ``force_command`` (3,) [N] -- the MPC's (:func:`mpc_command`; ``command_feasible``
+    False when its DCBF had to be relaxed), or the nominal LQR's toward the planned path.
 
     ``view_positions`` (k, 3): where it sees the other robots (their spheres enter its cloud);
     ``speed_factor``: the liveness factor on its reference speed; ``reference_time`` [s]: the
@@ -300,11 +300,11 @@ def robot_command(
         static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
     plant = params.plant
-    if config.method in ("orca", "mpnet"):  # a planned velocity, tracked with the nominal velocity law; no CBF
+    if config.method == "orca":  # the ORCA velocity, tracked with the nominal velocity law; no CBF
         force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
                                                  plant.gravity)
         active, feasible = jnp.asarray(False), jnp.asarray(True)
-    elif config.method == "mpc_cbf":
+    elif config.method in ("mpc_cbf", "mpnet"):
         force, active, feasible = force_command, jnp.asarray(False), jnp.asarray(command_feasible)
     else:
         force_nominal = livepoint_nominal_force(robot, state, speed_factor, reference_time, stale_start, scenario,
@@ -476,10 +476,13 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         velocity_command = orca_velocity[robot]
         force_command, command_feasible = None, True
         warm_start = carry.warm_start[robot]
-        if config.method == "mpnet":
-            velocity_command = path_velocity_reference(
+        if config.method == "mpnet":  # the nominal LQR toward the path: its closest point, pure-pursuit velocity
+            on_path, path_velocity = path_tracking_reference(
                 state.position, inputs.path_states[robot], inputs.path_mask[robot], params.preferred_speed,
-                params.taper_distance, params.path_lookahead)[:2]
+                params.taper_distance, params.path_lookahead)
+            force_command = nominal_force(state.position, state.velocity, on_path, path_velocity,
+                                          jnp.zeros_like(on_path), params.nominal_gains, params.plant.mass,
+                                          params.plant.gravity)
         elif config.method == "mpc_cbf":
             force_command, warm_start, command_feasible = mpc_command(
                 robot, state, seen, loop_states.velocity, present, warm_start, scenario, params, config)

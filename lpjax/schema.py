@@ -188,8 +188,8 @@ class Mpnet:
     growth_steps: int = key(80, ge=1, doc="states per bidirectional growth (static)")
     replan_rounds: int = key(10, ge=0, doc="neural replanning rounds (static)")
     margin: float = key(0.0, ge=0, doc="[m] clearance required beyond the collision radius (static)")
-    max_states: int = key(64, ge=2, doc="padded path length (static)")
-    lookahead: float = key(0.2, gt=0, dynamic=True, doc="[m] pure-pursuit lookahead along the path")
+    max_states: int = key(16, ge=2, doc="padded path length (static)")
+    lookahead: float = key(0.4, gt=0, dynamic=True, doc="[m] pure-pursuit lookahead along the path")
 
 
 @dataclass

@@ -218,7 +218,7 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
     import jax
 
     from lpjax import batching
-    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.config import run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config
 
     frames = {}
     for start, stop in plan.blocks:
@@ -230,9 +230,11 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
     chunk_s = []
     started = time.perf_counter()
     first = plan.members[0][1]
+    run_inputs = None
     if missing:
         scenario = scenario_from_config(first)
         config = sim_config_from_config(first)
+        run_inputs = run_inputs_from_config(first, scenario)
         counts = [int((plan.point == index).sum()) for index, _ in plan.members]
         stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
         stacked = jax.tree.map(np.asarray, stacked)  # host copies: cheap to index per block
@@ -245,7 +247,7 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
             index = np.minimum(np.arange(start, start + plan.chunk), stop - 1)
             (_, _, (metrics, _)), = batching.iterate_chunks(
                 plan.seed[index], plan.noise[index], plan.nominal[index], jax.tree.map(lambda x: x[index], stacked),
-                scenario, config, plan.chunk)
+                scenario, config, plan.chunk, run_inputs=run_inputs)
             n = stop - start
             metrics = jax.tree.map(lambda x: x[:n], metrics)
             frame = chunk_frame(plan, start, stop, metrics, control_dt[start:stop], grid_keys, configs)
@@ -259,6 +261,8 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
     timing = {"wall_s": time.perf_counter() - started, "chunk_s": chunk_s, "compile_s_estimate": compile_s,
               "runs": len(plan.run), "steps": int(first.sim.steps), "robots": len(first.scenario.starts),
               "chunks_computed": len(missing), "chunks_reused": len(plan.blocks) - len(missing)}
+    if run_inputs is not None:  # host-side planning (MPNet), outside the chunk's compute time
+        timing["planning"] = dict(run_inputs.stats)
     return [frames[start] for start, _ in plan.blocks], timing
 
 
@@ -268,7 +272,7 @@ def record_runs(plan: GroupPlan, configs):
     import jax
 
     from lpjax import batching
-    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.config import run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config
 
     first = plan.members[0][1]
     wanted = {int(r) for r in first.record}
@@ -280,8 +284,10 @@ def record_runs(plan: GroupPlan, configs):
     counts = [int((plan.point == p).sum()) for p, _ in plan.members]
     stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
     params = jax.tree.map(lambda x: x[index], stacked)
+    run_inputs = run_inputs_from_config(first, scenario)
+    inputs = None if run_inputs is None else run_inputs(plan.seed[index], plan.noise[index], plan.nominal[index])
     _, records = batching.simulate_chunk(plan.seed[index], plan.noise[index], plan.nominal[index], scenario, params,
-                                         config)
+                                         config, inputs)
     return {"index": index, "run": plan.run[index], "scenario": scenario, "records": jax.tree.map(np.asarray, records)}
 
 

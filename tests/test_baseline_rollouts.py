@@ -101,3 +101,53 @@ def test_mpc_flies_around_a_disc_to_its_goal_without_contact():
     out = jax.jit(lambda p: rollout(p, scenario, params, sim)[0])(scenario.starts)
     assert int(out.status) == metrics.SUCCESS, metrics.STATUS_NAMES[int(out.status)]
     assert float(out.min_obstacle_clearance) > 0.1
+
+
+def path_inputs(scenario, path_xy, planned=True):
+    """RunInputs of a one-robot run that follows ``path_xy`` (n, 2) at z = 0."""
+    from lpjax.baselines.mpnet.reference import pad_path
+    from lpjax.rollout import RunInputs
+
+    states, mask = pad_path(np.asarray(path_xy, float), 8, dimension=3, altitude=0.0)
+    zeros = jnp.zeros((1, 1, 3), scenario.starts.dtype)
+    return RunInputs(jnp.asarray(states[None], scenario.starts.dtype), jnp.asarray(mask[None]),
+                     jnp.asarray([planned]), zeros, zeros)
+
+
+def test_mpnet_robot_flies_its_planned_path_through_the_corner():
+    """An L-shaped path (0,0) -> (1.5,0) -> (1.5,2): the robot follows it (passes within 0.15 m of the
+    corner, which the straight line to the goal misses by 0.9 m) and arrives; no obstacles, so only the
+    tracking counts. At 1 m/s through the velocity loop's 0.55 s lag a 90-degree corner overshoots:
+    0.34 m was measured with the default 0.4 m lookahead, hence the 0.5 m bound off the L."""
+    _, scenario, sim, params = build("controller=mpnet", "scenario=forest", "scenario.starts=[[0.0,0.0]]",
+                                     "scenario.goals=[[1.5,2.0]]", "scenario.obstacles.centers=[]",
+                                     "sim.steps=500")
+    sim = dataclasses.replace(sim, record=True)
+    inputs = path_inputs(scenario, [[0.0, 0.0], [1.5, 0.0], [1.5, 2.0]])
+    out, _, records = jax.jit(lambda p: rollout(p, scenario, params, sim, inputs))(scenario.starts)
+    assert int(out.status) == metrics.SUCCESS, metrics.STATUS_NAMES[int(out.status)]
+    xy = np.asarray(records.position)[:, 0, :2]
+    assert np.min(np.linalg.norm(xy - [1.5, 0.0], axis=1)) < 0.15
+    # distance to the L (max over the flight) stays small: the robot is on the path, not cutting across
+    to_first = np.abs(xy[:, 1]) + np.maximum(xy[:, 0] - 1.5, 0) + np.maximum(-xy[:, 0], 0)
+    to_second = np.abs(xy[:, 0] - 1.5) + np.maximum(-xy[:, 1], 0)
+    assert np.max(np.minimum(to_first, to_second)) < 0.5
+
+
+def test_a_run_without_a_plan_is_a_planning_failure_and_nobody_moves():
+    _, scenario, sim, params = build("controller=mpnet", "scenario=forest", "scenario.starts=[[0.0,0.0]]",
+                                     "scenario.goals=[[1.5,2.0]]", "scenario.obstacles.centers=[]", "sim.steps=20")
+    inputs = path_inputs(scenario, [[0.0, 0.0]], planned=False)
+    out, final, _ = jax.jit(lambda p: rollout(p, scenario, params, sim, inputs))(scenario.starts)
+    assert int(out.status) == metrics.PLANNING_FAILURE and int(out.event_step) == 0
+    np.testing.assert_array_equal(np.asarray(final.position), np.asarray(scenario.starts))
+
+
+def test_mpnet_sweep_plans_each_run_on_the_host_and_reports_planning(tmp_path):
+    from lpjax.sweep import GridPoint, execute
+
+    result = execute([GridPoint(["controller=mpnet", "scenario=intersection", "mc.runs=3", "mc.chunk=2",
+                                 "sim.steps=30", f"hydra.run.dir={tmp_path}"], {})], quiet=True)
+    planning = result["meta"]["groups"][0]["planning"]
+    assert planning["plans"] == 8 and planning["failed"] == 0  # 2 chunks x 2 runs x 2 robots
+    assert set(result["runs"].status) <= {"running", "collision", "deadlock", "success"}

@@ -11,6 +11,11 @@ Pure pursuit: project the robot's position on the path (closest point over all s
 is the distance to the path plus the path length left after the projection, so that the reference
 tapers to zero at the goal like :func:`lpjax.nominal.goal_velocity_reference`. Stateless: on a
 path that comes back close to itself the projection may jump to a later part.
+
+:func:`path_tracking_reference` also returns the projection itself: the rollout gives the nominal
+LQR (position and velocity feedback) that point and the pure-pursuit velocity, so the robot is
+pulled back onto the path across it instead of only steering toward the carrot through the
+velocity loop's lag.
 """
 
 from __future__ import annotations
@@ -46,6 +51,15 @@ def path_velocity_reference(
 ) -> Array:
     """Velocity reference (d,) [m/s] for a robot at ``position`` (d,) following ``states`` (P, d)
     with ``mask`` (P,) (the first states real, at least one). Units: metres, m/s."""
+    return path_tracking_reference(position, states, mask, preferred_speed, taper_distance, lookahead)[1]
+
+
+def path_tracking_reference(
+    position: Array, states: Array, mask: Array, preferred_speed: Array, taper_distance: Array, lookahead: Array
+) -> tuple[Array, Array]:
+    """(the closest point of the path (d,) [m], the pure-pursuit velocity reference (d,) [m/s]) for a
+    robot at ``position`` (d,) following ``states`` (P, d) with ``mask`` (P,); see the module docstring.
+    A one-state path gives that state and zero velocity."""
     states = jnp.asarray(states)
     mask = jnp.asarray(mask)
     a, b = states[:-1], states[1:]
@@ -75,4 +89,5 @@ def path_velocity_reference(
     remaining = to_path + (total - progress)
     remaining = jnp.where(jnp.any(segment_real), remaining, gap)
     speed = preferred_speed * jnp.minimum(1.0, remaining / taper_distance)
-    return speed * offset / jnp.where(gap > 0, gap, 1.0)
+    on_path = jnp.where(jnp.any(segment_real), closest[nearest], last)
+    return on_path, speed * offset / jnp.where(gap > 0, gap, 1.0)
