@@ -83,6 +83,7 @@ sensor:
 metrics:
   arrival_radius: 0.1      # [m] a robot this close to its goal has arrived and is removed
   collision_distance: 0.2  # [m] centre distance below which two robots collide
+  contact_tolerance: 0.0   # [m] a collision only this far inside contact (robot-robot and robot-obstacle); 0: the code's strict test
 
 mc:
   runs: 255          # perturbed runs per grid point (the nominal run is added)

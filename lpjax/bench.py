@@ -30,6 +30,8 @@ WORKLOADS: dict[str, list[str]] = {
     "doorway-reference": ["scenario=doorway", "controller=livepoint", "fidelity=reference"],
     "intersection": ["scenario=intersection", "controller=livepoint", "fidelity=paper"],
     "forest": ["scenario=forest", "controller=livepoint", "fidelity=paper"],
+    "crowd": ["scenario=crowd", "controller=livepoint", "fidelity=paper"],  # 8 robots swap across a circle
+    "doorway-mpc": ["scenario=doorway", "controller=mpc_cbf", "fidelity=paper"],
 }
 
 _COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",

@@ -151,6 +151,7 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         arrival_radius=scalar(cfg.metrics.arrival_radius),
         collision_distance=scalar(cfg.metrics.collision_distance),
         robot_radius=scalar(cfg.sensor.robot_radius),
+        contact_tolerance=scalar(cfg.metrics.contact_tolerance),
         orca=orca_params(cfg, dtype),
         mpc=mpc_params(cfg, dtype),
         path_lookahead=scalar(cfg.mpnet.lookahead),

@@ -121,7 +121,9 @@ class SimParams(NamedTuple):
     epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
     taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
     reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
-    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; orca: RVO2's agent
+    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
+    contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
+    obstacle clearance < robot_radius - tolerance); orca: RVO2's agent
     parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
     path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``).
     """
@@ -144,6 +146,7 @@ class SimParams(NamedTuple):
     arrival_radius: Array
     collision_distance: Array
     robot_radius: Array
+    contact_tolerance: Array
     orca: orca_lib.ORCAParams
     mpc: mpc_lib.MPCParams
     path_lookahead: Array
@@ -281,7 +284,9 @@ def robot_command(
     shared clock at its turn and ``stale_start`` (3,): its position one step earlier (both only
     used by the rebuilt cosine reference).
     """
-    if config.derivatives == "analytic":
+    # only LivePoint's CBF reads the derivatives; the other methods use h and the clearance for the
+    # metrics, which are the nearest point's either way
+    if config.derivatives == "analytic" or config.method != "livepoint":
         if config.nearest == "direct":
             cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
             # one distance pass serves the barrier and the static clearance (static points come first)
@@ -299,6 +304,9 @@ def robot_command(
         barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta, d2)
         static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
 
+    # no static obstacles: no clearance to report (not the empty cloud's placeholder distance)
+    static_clearance = jnp.where(jnp.any(scenario.static_cloud.mask), static_clearance,
+                                 jnp.asarray(metrics_lib.NO_DISTANCE, static_clearance.dtype))
     plant = params.plant
     if config.method == "orca":  # the ORCA velocity, tracked with the nominal velocity law; no CBF
         force = orca_lib.velocity_tracking_force(velocity_command, state.velocity, params.nominal_gains, plant.mass,
@@ -553,9 +561,9 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     index = jnp.arange(k)
     pair = present[:, None] & present[None, :] & (index[:, None] < index[None, :])
     pair_distance = jnp.where(pair, distance, metrics_lib.NO_DISTANCE)
-    robot_collision = jnp.any(pair_distance < params.collision_distance)
+    robot_collision = jnp.any(pair_distance < params.collision_distance - params.contact_tolerance)
     # a robot whose body (radius robot_radius) reaches into the static cloud has hit an obstacle
-    obstacle_collision = jnp.any(controlled & (diags.static_clearance < params.robot_radius))
+    obstacle_collision = jnp.any(controlled & (diags.static_clearance < params.robot_radius - params.contact_tolerance))
     collided = (robot_collision | obstacle_collision) & running
     first_collision = collided & ~(metrics.robot_collision | metrics.obstacle_collision)
     # the shared clock advances one control period per moving robot, in order

@@ -282,6 +282,8 @@ class Sensor:
 class Metrics:
     arrival_radius: float = key(0.1, gt=0, dynamic=True, doc="[m]")
     collision_distance: float = key(0.2, ge=0, dynamic=True, doc="[m]")
+    contact_tolerance: float = key(0.0, ge=0, dynamic=True,
+                                   doc="[m] contact counts as a collision only this far inside")
 
 
 @dataclass

@@ -89,7 +89,8 @@ def build_table(runs: pd.DataFrame, summary_keys: list[str], labels: dict[str, l
         scenario, controller = values["scenario"], values["controller"]
         robot_of = {label: i for i, label in enumerate(labels[scenario])}
         n = len(frame)
-        counts = {s: int((frame.status == s).sum()) for s in ("success", "collision", "deadlock", "numerical_failure")}
+        counts = {s: int((frame.status == s).sum())
+                  for s in ("success", "collision", "deadlock", "numerical_failure", "planning_failure")}
         low, high = wilson_interval(counts["success"], n)
         success = frame[frame.status == "success"]
         row = {
@@ -100,6 +101,7 @@ def build_table(runs: pd.DataFrame, summary_keys: list[str], labels: dict[str, l
             "collisions": counts["collision"],
             "deadlocks": counts["deadlock"],
             "numerical_failures": counts["numerical_failure"],
+            "planning_failures": counts["planning_failure"],
             "success_pct": 100.0 * counts["success"] / n,
             "success_ci": f"[{100 * low:.1f}, {100 * high:.1f}]",
             "collision_ci": "[{:.1f}, {:.1f}]".format(*(100 * x for x in wilson_interval(counts["collision"], n))),
@@ -122,6 +124,7 @@ def build_table(runs: pd.DataFrame, summary_keys: list[str], labels: dict[str, l
 COLUMN_TITLES = {
     "scenario": "Scenario", "method": "Method", "source": "Source", "runs": "Runs",
     "collisions": "Collisions", "deadlocks": "Deadlocks", "numerical_failures": "Num. fail.",
+    "planning_failures": "Plan. fail.",
     "success_pct": "Success (%)", "success_ci": "Success 95% CI", "time_R1": "Time R1 (s)",
     "time_R2": "Time R2 (s)", "vel_R1": "Vel R1", "vel_R2": "Vel R2", "dv_R1": "|ΔV| R1",
     "dv_R2": "|ΔV| R2", "step_ms": "ms / step",
@@ -143,7 +146,7 @@ def _cell(value) -> str:
 def display_columns(table: pd.DataFrame) -> list[str]:
     extra = [c for c in table.columns if c not in COLUMN_TITLES and c not in ("controller", "collision_ci", "nominal")]
     return [c for c in ("scenario", *extra, "method", "source", "runs", "collisions", "deadlocks",
-                        "numerical_failures", "success_pct", "success_ci", "time_R1", "time_R2", "vel_R1",
+                        "numerical_failures", "planning_failures", "success_pct", "success_ci", "time_R1", "time_R2", "vel_R1",
                         "vel_R2", "dv_R1", "dv_R2", "step_ms") if c in table.columns]
 
 
