@@ -151,3 +151,18 @@ def test_mpnet_sweep_plans_each_run_on_the_host_and_reports_planning(tmp_path):
     planning = result["meta"]["groups"][0]["planning"]
     assert planning["plans"] == 8 and planning["failed"] == 0  # 2 chunks x 2 runs x 2 robots
     assert set(result["runs"].status) <= {"running", "collision", "deadlock", "success"}
+
+
+def test_contact_tolerance_moves_the_collision_threshold_inward():
+    """Robots 0.195 m apart (inside the 0.2 m contact distance by 5 mm), hovering: a collision at the
+    first step with the strict test, none within a 1 cm tolerance (the robots stay put: LoL, same goal
+    as start... well, flying away from each other only after the first check); 0.185 m apart is a collision with the 1 cm tolerance too."""
+    def first_status(gap, tolerance):
+        _, scenario, sim, params = build(
+            "controller=lol", "scenario=forest", "scenario.obstacles.centers=[]",
+            f"scenario.starts=[[0.0,0.0],[{gap},0.0]]", f"scenario.goals=[[0.0,-3.0],[{gap},-3.0]]",
+            f"metrics.contact_tolerance={tolerance}", "sim.steps=1")
+        out = jax.jit(lambda p: rollout(p, scenario, params, sim)[0])(scenario.starts)
+        return bool(out.robot_collision)
+
+    assert first_status(0.195, 0.0) and not first_status(0.195, 0.01) and first_status(0.185, 0.01)
