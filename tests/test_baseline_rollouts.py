@@ -154,9 +154,9 @@ def test_mpnet_sweep_plans_each_run_on_the_host_and_reports_planning(tmp_path):
 
 
 def test_contact_tolerance_moves_the_collision_threshold_inward():
-    """Robots 0.195 m apart (inside the 0.2 m contact distance by 5 mm), hovering: a collision at the
-    first step with the strict test, none within a 1 cm tolerance (the robots stay put: LoL, same goal
-    as start... well, flying away from each other only after the first check); 0.185 m apart is a collision with the 1 cm tolerance too."""
+    """Robots starting 0.195 m apart (5 mm inside the 0.2 m contact distance), one control step: a
+    collision with the strict test, none with a 1 cm tolerance; 0.185 m apart is a collision with the
+    1 cm tolerance too (in one step from rest they move well under a millimetre)."""
     def first_status(gap, tolerance):
         _, scenario, sim, params = build(
             "controller=lol", "scenario=forest", "scenario.obstacles.centers=[]",
