@@ -80,30 +80,48 @@ def _direct(query, table, slot_mask, base, scale, group_mask, affine: bool) -> N
 MASKED_SCREEN = 1e30
 
 
-def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int,
-                  candidates: int) -> tuple[Nearest, Array]:
-    """The screen-and-recompute search for C queries (table, slot_mask shared); returns (result, complete (C,))."""
+class Screen(NamedTuple):
+    """The matrix-product screen of C queries against a shared table split into blocks.
+
+    block_min (C, G * blocks_per_group): per block, min over its slots of the screened |q - p|^2
+    (masked slots and groups pushed up by ``MASKED_SCREEN``); table (padded, 3) and slot_ok
+    (padded,): the table padded to whole blocks; reach, magnitude (C,): the scales of the screen's
+    rounding bound (:func:`screen_tolerance`); block, blocks_per_group, slots: the layout.
+    """
+
+    block_min: Array
+    table: Array
+    slot_ok: Array
+    reach: Array
+    magnitude: Array
+    block: int
+    blocks_per_group: int
+    slots: int
+
+
+def screen(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int) -> Screen:
+    """Screen C queries (C, 3) against the shared ``table`` (M, 3) (see the module docstring):
+    base (C, S, 3), scale (C,), group_mask (C, S) for sampled spheres (``affine``), else unused."""
     dtype = query.dtype
     count, groups, slots = query.shape[0], group_mask.shape[1], table.shape[0]
     blocks_per_group = -(-slots // block)
     padded = blocks_per_group * block
-    total_blocks = groups * blocks_per_group
     table_padded = jnp.pad(table, ((0, padded - slots), (0, 0)))
     real_slot = jnp.arange(padded) < slots
     slot_ok = jnp.pad(slot_mask, (0, padded - slots))  # padding slots are masked
     screen_table = table_padded
     if not affine:
         # screen in coordinates centred on the table (smaller |w|: a tighter rounding bound); the
-        # exact recompute below uses the table itself
+        # exact recompute uses the table itself
         centre = 0.5 * (jnp.max(jnp.where(slot_mask[:, None], table, -jnp.inf), axis=0)
                         + jnp.min(jnp.where(slot_mask[:, None], table, jnp.inf), axis=0))
         centre = jnp.where(jnp.isfinite(centre), centre, 0.0)
         screen_table = jnp.where(real_slot[:, None], table_padded - centre, 0.0)
         base = jnp.broadcast_to(centre, (count, 1, 3))
         scale = jnp.ones((count,), dtype)
-    # 1. screen |w - s u|^2 - |w|^2 = [-2 s w, s^2] . [u, |u|^2 + slot penalty]: one K = 4 GEMM against
-    #    the shared table (masked and padding slots pushed up by a large penalty), block minima, then
-    #    the per-row constant |w|^2 (+ a penalty for masked groups) added to the few block minima
+    # |w - s u|^2 - |w|^2 = [-2 s w, s^2] . [u, |u|^2 + slot penalty]: one K = 4 GEMM against the
+    # shared table (masked and padding slots pushed up by a large penalty), block minima, then the
+    # per-row constant |w|^2 (+ a penalty for masked groups) added to the few block minima
     offset = query[:, None, :] - base  # w, (C, S, 3)
     offset_sq = jnp.sum(offset * offset, axis=-1)  # (C, S)
     big = jnp.asarray(MASKED_SCREEN, dtype)
@@ -111,47 +129,82 @@ def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool
                            jnp.broadcast_to((scale * scale)[:, None, None], (count, groups, 1))], axis=-1)
     rhs = jnp.concatenate([screen_table.T,
                            (jnp.sum(screen_table * screen_table, axis=-1) + jnp.where(slot_ok, 0.0, big))[None]], axis=0)
-    screen = lhs.reshape(count * groups, 4) @ rhs  # (C S, padded)
-    block_min = jax.lax.reduce_window(screen, jnp.asarray(jnp.inf, dtype), jax.lax.min, (1, block), (1, block), "VALID")
+    values = lhs.reshape(count * groups, 4) @ rhs  # (C S, padded)
+    block_min = jax.lax.reduce_window(values, jnp.asarray(jnp.inf, dtype), jax.lax.min, (1, block), (1, block), "VALID")
     row_offset = offset_sq + jnp.where(group_mask, 0.0, big)
-    block_min = (block_min.reshape(count, groups, blocks_per_group) + row_offset[..., None]).reshape(count, total_blocks)
-    best = jnp.min(block_min, axis=-1)
-    # 2. candidates: every block whose minimum screens within the rounding bound of the best; complete
-    #    when there are at most `candidates` of them (almost always one or two)
+    block_min = (block_min.reshape(count, groups, blocks_per_group) + row_offset[..., None]).reshape(count, -1)
     table_reach = jnp.sqrt(jnp.max(jnp.where(slot_ok, jnp.sum(screen_table * screen_table, -1), 0.0)))
     reach = jnp.sqrt(jnp.max(offset_sq, axis=-1)) + jnp.abs(scale) * table_reach
-    # the straightforward d2 is to the rounded point fl(c + r u): add its rounding, 2 d eps |c + r u|
+    # the straightforward d2 is to the rounded point fl(c + r u): its rounding, 2 d eps |c + r u|
     magnitude = (jnp.sqrt(jnp.max(jnp.sum(base * base, -1), axis=-1)) + jnp.abs(scale) * table_reach
-                 if affine else jnp.zeros_like(best))
-    distance = jnp.sqrt(jnp.clip(best, 0.0, EMPTY_CLOUD_SQUARED_DISTANCE))
-    tolerance = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * (reach * reach + best + 2.0 * distance * magnitude)
-    near = block_min <= (best + tolerance)[:, None]
-    block_ids = jnp.arange(total_blocks)
-    chosen, previous = [], jnp.full((count,), -1)
-    for _ in range(min(candidates, total_blocks)):
-        pick = jnp.min(jnp.where(near & (block_ids > previous[:, None]), block_ids, total_blocks), axis=-1)
-        pick = jnp.where(pick < total_blocks, pick, jnp.maximum(previous, 0))  # fewer: repeat one (harmless)
+                 if affine else jnp.zeros_like(reach))
+    return Screen(block_min, table_padded, slot_ok, reach, magnitude, block, blocks_per_group, slots)
+
+
+def screen_tolerance(screened: Screen, value: Array) -> Array:
+    """Bound on |screened - straightforward| squared distance [m^2] near ``value`` (C,) or (C, n)."""
+    dtype = screened.block_min.dtype
+    distance = jnp.sqrt(jnp.clip(value, 0.0, EMPTY_CLOUD_SQUARED_DISTANCE))
+    reach, magnitude = screened.reach, screened.magnitude
+    if jnp.ndim(value) == 2:
+        reach, magnitude = reach[:, None], magnitude[:, None]
+    return SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * (reach * reach + value + 2.0 * distance * magnitude)
+
+
+def first_blocks(near: Array, count: int) -> Array:
+    """The ``count`` lowest block indices (C, count) where ``near`` (C, n) holds, in increasing order
+    (fewer: the last one repeated; none: 0)."""
+    total = near.shape[1]
+    block_ids = jnp.arange(total)
+    chosen, previous = [], jnp.full(near.shape[:1], -1)
+    for _ in range(min(count, total)):
+        pick = jnp.min(jnp.where(near & (block_ids > previous[:, None]), block_ids, total), axis=-1)
+        pick = jnp.where(pick < total, pick, jnp.maximum(previous, 0))  # fewer: repeat one (harmless)
         chosen.append(pick)
         previous = pick
-    chosen = jnp.stack(chosen, axis=1)  # (C, K)
-    # 3. completeness: no block outside the candidates screens within the bound
-    all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
-    complete = all_masked | ((jnp.sum(near, axis=-1) <= candidates) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
-    # exact squared distances of the candidates, with the straightforward arithmetic
+    return jnp.stack(chosen, axis=1)
+
+
+def block_points(screened: Screen, chosen: Array, base, scale, group_mask, affine: bool):
+    """Slots of the ``chosen`` blocks (C, K): points (C, K, B, 3) computed as the straightforward
+    search does, valid (C, K, B) (slot and group unmasked), flat index (C, K, B) and real (C, K, B)
+    (not padding)."""
+    block, blocks_per_group, slots = screened.block, screened.blocks_per_group, screened.slots
     group, block_in_group = chosen // blocks_per_group, chosen % blocks_per_group
     slot = block_in_group[..., None] * block + jnp.arange(block)  # (C, K, B)
-    unit = table_padded[slot]  # (C, K, B, 3)
-    rows = jnp.arange(count)[:, None]
+    unit = screened.table[slot]  # (C, K, B, 3)
+    rows = jnp.arange(chosen.shape[0])[:, None]
     if affine:
         points = base[rows, group][:, :, None, :] + scale[:, None, None, None] * unit
     else:
         points = unit
+    valid = group_mask[rows, group][..., None] & screened.slot_ok[slot]
+    flat_index = (group[..., None] * slots + slot).astype(jnp.int32)
+    return points, valid, flat_index, slot < slots
+
+
+def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int,
+                  candidates: int) -> tuple[Nearest, Array]:
+    """The screen-and-recompute search for C queries (table, slot_mask shared); returns (result, complete (C,))."""
+    dtype = query.dtype
+    count = query.shape[0]
+    screened = screen(query, table, slot_mask, base, scale, group_mask, affine, block)
+    block_min = screened.block_min
+    best = jnp.min(block_min, axis=-1)
+    # candidates: every block whose minimum screens within the rounding bound of the best; complete
+    # when there are at most `candidates` of them (almost always one or two)
+    tolerance = screen_tolerance(screened, best)
+    near = block_min <= (best + tolerance)[:, None]
+    chosen = first_blocks(near, candidates)  # (C, K)
+    # completeness: no block outside the candidates screens within the bound
+    all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
+    complete = all_masked | ((jnp.sum(near, axis=-1) <= candidates) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
+    # exact squared distances of the candidates, with the straightforward arithmetic
+    points, valid, flat_index, real = block_points(screened, chosen, base, scale, group_mask, affine)
     diff = points - query[:, None, None, :]
     d2 = sum_of_squares(diff)
-    valid = group_mask[rows, group][..., None] & slot_ok[slot]
     d2 = jnp.where(valid, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
-    d2 = jnp.where(slot < slots, d2, jnp.inf)
-    flat_index = (group[..., None] * slots + slot).astype(jnp.int32)
+    d2 = jnp.where(real, d2, jnp.inf)
     d2, flat_index, points = d2.reshape(count, -1), flat_index.reshape(count, -1), points.reshape(count, -1, 3)
     minimum = jnp.min(d2, axis=-1, keepdims=True)
     key = jnp.where(d2 == minimum, flat_index, jnp.iinfo(jnp.int32).max)
