@@ -151,12 +151,17 @@ def barrier_quadratic_fit(query: Array, cloud: PointCloud, delta: Array, d2: Arr
     """h exact, grad h and hess h from the released code's 216-point local quadratic fit.
 
     ``d2``: the :func:`squared_distances` of ``query``, when the caller already has them."""
-    dtype = query.dtype
-    offsets = jnp.asarray(fit_offsets(), dtype)
-    operator = jnp.asarray(quadratic_fit_operator(), dtype)
+    offsets = jnp.asarray(fit_offsets(), query.dtype)
     samples = jax.vmap(lambda q: barrier_value(q, cloud, delta))(query + offsets)
-    gradient, hessian = quadratic_derivatives(operator @ samples)
     point, d2 = nearest_point(query, cloud, d2)
+    return barrier_from_fit_samples(point, d2, delta, samples)
+
+
+def barrier_from_fit_samples(point: Array, d2: Array, delta: Array, samples: Array) -> BarrierInfo:
+    """:func:`barrier_quadratic_fit` from the nearest point (3,), its squared distance d2 () and the
+    216 samples h(q + o) (216,) [m^2] (e.g. from :func:`lpjax.fit_samples.fit_minima` - delta^2)."""
+    operator = jnp.asarray(quadratic_fit_operator(), samples.dtype)
+    gradient, hessian = quadratic_derivatives(operator @ samples)
     return BarrierInfo(
         value=d2 - delta**2, gradient=gradient, hessian=hessian, nearest_point=point, clearance=jnp.sqrt(d2)
     )

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax import barrier as barrier_lib
+from lpjax import fit_samples as fit_lib
 from lpjax import metrics as metrics_lib
 from lpjax import nearest as nearest_lib
 from lpjax.baselines import orca as orca_lib
@@ -246,11 +247,19 @@ def robot_command(
                                                              scenario, params.robot_radius, config.nearest)
         barrier = barrier_lib.barrier_from_nearest(state.position, point, nearest_d2, params.delta, config.hessian)
         static_clearance = jnp.sqrt(static_d2)
-    else:
+    elif config.nearest == "direct":
         cloud = perceived_cloud(robot, view_positions, present, scenario, params.robot_radius)
         d2 = barrier_lib.squared_distances(state.position, cloud)
         barrier = barrier_lib.barrier_quadratic_fit(state.position, cloud, params.delta, d2)
         static_clearance = jnp.sqrt(jnp.min(d2[: scenario.static_cloud.points.shape[0]]))
+    else:  # the same samples, from the shared tables, pruned around the nearest point (lpjax.fit_samples)
+        point, nearest_d2, static_d2 = perceived_nearest(robot, state.position, view_positions, present, scenario,
+                                                         params.robot_radius, config.nearest)
+        others = present & (jnp.arange(view_positions.shape[0]) != robot)
+        minima = fit_lib.fit_minima(state.position, point, scenario.static_cloud.points, scenario.static_cloud.mask,
+                                    scenario.robot_sphere_unit, view_positions, params.robot_radius, others)
+        barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, params.delta, minima - params.delta**2)
+        static_clearance = jnp.sqrt(static_d2)
 
     plant = params.plant
     if config.method == "orca":  # the ORCA velocity, tracked with the nominal velocity law; no CBF

@@ -1,0 +1,114 @@
+"""The pruned quadratic-fit samples (lpjax.fit_samples, ``sim.nearest=matmul``) equal the
+straightforward 216 x cloud evaluation bit for bit: on random queries near the doorway and
+intersection clouds (first pass, second pass, batch fallback), under vmap and jit, and in
+``fidelity=reference`` rollouts. Run in a fresh process with FMA contraction off
+(``xla_cpu_max_isa=AVX``), as tests/test_speed.py explains: with it on, XLA may contract
+(x^2 + y^2) + z^2 or c + r u into FMAs in one program and not in the other."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+ENV = {**os.environ, "JAX_PLATFORMS": "cpu",
+       "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()}
+
+SAMPLES_SCRIPT = textwrap.dedent("""
+    import json
+    import numpy as np, jax, jax.numpy as jnp
+    from lpjax import barrier, fit_samples, sweep
+    from lpjax.config import scenario_from_config
+    from lpjax.rollout import perceived_cloud, perceived_nearest
+
+    report = {}
+    for name in ("doorway", "intersection"):
+        (cfg, _), = sweep.compose_points([sweep.GridPoint([f"scenario={name}", "fidelity=reference"], {})])
+        scenario = scenario_from_config(cfg)
+        k = scenario.starts.shape[0]
+        rng = np.random.default_rng(3)
+        count = 192
+        # robots near the obstacles and each other: the nearest point anywhere from the surfaces to
+        # inside the other robot's sphere (where the first pass cannot decide)
+        centres = np.asarray(scenario.static_cloud.points)[rng.integers(0, scenario.static_cloud.points.shape[0], count)]
+        query = centres + rng.normal(scale=0.3, size=(count, 3)) * [1, 1, 0.1]
+        other = query + rng.normal(size=(count, 3)) * rng.choice([0.01, 0.08, 0.3, 1.0], size=(count, 1))
+        views = np.stack([query, other], axis=1)[:, :k]
+        robot = np.zeros(count, np.int32)
+        present = rng.uniform(size=(count, k)) > 0.1
+        present[:, 0] = True
+        radius = rng.choice([0.1, 0.15], size=count)
+        query, views, radius = (jnp.asarray(x, jnp.float32) for x in (query, views, radius))
+
+        def full(q, v, p, r, rb):
+            cloud = perceived_cloud(rb, v, p, scenario, r)
+            info = barrier.barrier_quadratic_fit(q, cloud, 0.1)
+            return info.gradient, info.hessian, jax.vmap(lambda x: barrier.barrier_value(x, cloud, 0.1))(q + jnp.asarray(barrier.fit_offsets(), q.dtype))
+
+        def pruned(q, v, p, r, rb, shift):
+            point, d2, _ = perceived_nearest(rb, q, v, p, scenario, r)
+            others = p & (jnp.arange(k) != rb)
+            minima = fit_samples.fit_minima(q, point + shift, scenario.static_cloud.points,
+                                            scenario.static_cloud.mask, scenario.robot_sphere_unit, v, r, others)
+            info = barrier.barrier_from_fit_samples(point, d2, 0.1, minima - 0.1 ** 2)
+            return info.gradient, info.hessian, minima - 0.1 ** 2
+
+        full_batch, pruned_batch = jax.jit(jax.vmap(full)), jax.jit(jax.vmap(pruned))
+        args = (query, views, jnp.asarray(present), radius, jnp.asarray(robot))
+        anchors = jax.jit(jax.vmap(lambda *a: perceived_nearest(a[4], a[0], a[1], a[2], scenario, a[3])[0]))(*args)
+        others = jnp.asarray(present) & (jnp.arange(k)[None] != robot[:, None])
+        _, complete = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
+                                                scenario.robot_sphere_unit, views, radius, others,
+                                                fit_samples.STATIC_BLOCKS, fit_samples.SPHERE_BLOCKS)
+        complete = np.asarray(complete)
+        no_shift = jnp.zeros((count, 3), jnp.float32)
+        # a mixed batch (second pass for the undecided), an all-decided one (first pass only), and one
+        # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
+        easy = np.resize(np.flatnonzero(complete), count)
+        for rows, shift in ((np.arange(count), no_shift), (easy, no_shift), (np.arange(count), no_shift + 5.0)):
+            batch = [jnp.asarray(np.asarray(a)[rows]) for a in args]
+            for e, g in zip(full_batch(*batch), pruned_batch(*batch, shift)):
+                np.testing.assert_array_equal(np.asarray(g), np.asarray(e))
+        # unbatched: the straightforward evaluation
+        one = fit_samples.fit_minima(query[0], anchors[0], scenario.static_cloud.points, scenario.static_cloud.mask,
+                                     scenario.robot_sphere_unit, views[0], radius[0], others[0])
+        np.testing.assert_array_equal(np.asarray(one - 0.1 ** 2), np.asarray(full_batch(*args)[2][0]))
+        report[name] = {"first_pass_complete": int(complete.sum()), "queries": count}
+    print(json.dumps(report))
+""")
+
+
+def test_pruned_fit_samples_equal_the_full_evaluation():
+    result = subprocess.run([sys.executable, "-c", SAMPLES_SCRIPT], capture_output=True, text=True, env=ENV, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    report = json.loads(result.stdout.strip().splitlines()[-1])
+    for name, row in report.items():
+        # both passes were exercised: some queries decided on the first pass, some not
+        assert 0 < row["first_pass_complete"] < row["queries"], (name, row)
+
+
+ROLLOUT_SCRIPT = textwrap.dedent("""
+    import numpy as np, pandas as pd, jax
+    from lpjax import batching, sweep
+    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.results import run_rows
+    from lpjax.scenario import run_seed
+
+    def rows(overrides, runs=8):
+        (cfg, _), = sweep.compose_points([sweep.GridPoint(overrides, {})])
+        scenario, config = scenario_from_config(cfg), sim_config_from_config(cfg)
+        params = batching.stack_params([sim_params_from_config(cfg)], [runs])
+        seeds = np.array([run_seed(0, i) for i in range(runs)], np.uint32)
+        metrics, _ = batching.simulate_chunk(seeds, np.full(runs, 0.02), np.arange(runs) == 0, scenario, params, config)
+        return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.control_dt))
+
+    base = ["scenario=doorway", "fidelity=reference", "sim.steps=60"]
+    direct, fast = rows(base + ["sim.nearest=direct"]), rows(base + ["sim.nearest=matmul"])
+    pd.testing.assert_frame_equal(direct, fast, check_exact=True)
+    print(direct.status.value_counts().to_dict())
+""")
+
+
+def test_reference_rollout_rows_equal_the_straightforward_fit():
+    result = subprocess.run([sys.executable, "-c", ROLLOUT_SCRIPT], capture_output=True, text=True, env=ENV, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
