@@ -51,10 +51,10 @@ SEARCHES = nearest_lib.SEARCHES
 BLOCK = 8
 #: Blocks a query may keep (static table, spheres) on the first pass, and (static) on the second,
 #: which keeps every sphere block.
-STATIC_BLOCKS, SPHERE_BLOCKS = 8, 8
+STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
 SECOND_STATIC_BLOCKS = 32
 #: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in.
-SUBSET_FRACTIONS = (1 / 16, 1 / 4, 1.0)
+SUBSET_FRACTIONS = (1 / 2, 1.0)
 #: Rounding margin of the block test, in units of eps times the squared scale.
 MARGIN_EPS = 32.0
 
@@ -236,12 +236,13 @@ def _rule(axis_size, in_batched, *args):
         def branch():
             rows = jnp.nonzero(hard, size=size, fill_value=0)[0]  # filler rows redo row 0: the same values
             again, ok = pruned(rows, SECOND_STATIC_BLOCKS, 0, whole_groups)
-            return jax.lax.cond(jnp.all(ok), lambda: fast.at[rows].set(again), lambda: direct(*batched))
+            return fast.at[rows].set(again), jnp.all(ok)
         return branch
 
     sizes = _subset_sizes(axis_size)
     level = jnp.sum(jnp.sum(hard) > jnp.asarray([0] + sizes[:-1]))
-    return jax.lax.switch(level, [lambda: fast] + [redo(s) for s in sizes]), True
+    out, ok = jax.lax.switch(level, [lambda: (fast, jnp.asarray(True))] + [redo(s) for s in sizes])
+    return jax.lax.cond(ok, lambda: out, lambda: direct(*batched)), True
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,
