@@ -15,7 +15,7 @@ sim:
   control_dt: 0.02    # control period [s]; sub-step = control_dt / substeps
   order: sequential   # sequential (the paper's: robot i sees robots before it moved) | simultaneous
   dtype: float32      # float32 | float64
-  nearest: matmul     # nearest-point search: matmul (matrix-product screen + exact recompute) | direct; same point
+  nearest: matmul     # nearest-point search and quadratic-fit samples: matmul (screened, pruned, exact) | direct; same results
 
 plant:
   mass: 0.92          # [kg]

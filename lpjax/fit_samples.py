@@ -35,15 +35,20 @@ As in :mod:`lpjax.nearest`, under a second, outer ``vmap`` the conditions become
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from lpjax import nearest as nearest_lib
-from lpjax.barrier import EMPTY_CLOUD_SQUARED_DISTANCE, FIT_AXIS_OFFSETS, fit_offsets, sum_of_squares
+from lpjax.barrier import (
+    EMPTY_CLOUD_SQUARED_DISTANCE,
+    FIT_AXIS_OFFSETS,
+    fit_offsets,
+    squared_distances,
+    sum_of_squares,
+)
+from lpjax.cloud import PointCloud, concatenate
 
 SEARCHES = nearest_lib.SEARCHES
 
@@ -55,29 +60,25 @@ STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
 SECOND_STATIC_BLOCKS = 32
 #: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in.
 SUBSET_FRACTIONS = (1 / 2, 1.0)
+#: Queries evaluated at a time (bounds the intermediates' memory).
+ROWS_PER_SLICE = 64
 #: Rounding margin of the block test, in units of eps times the squared scale.
 MARGIN_EPS = 32.0
 
 
-def _cloud(static_points, static_mask, unit, centers, radius, sphere_mask):
-    """The cloud as :func:`lpjax.rollout.perceived_cloud` builds it: points (N, 3), mask (N,)."""
+def _cloud(static_points, static_mask, unit, centers, radius, sphere_mask) -> PointCloud:
+    """The cloud as :func:`lpjax.rollout.perceived_cloud` builds it: the static points, then the spheres."""
     spheres = centers[:, None, :] + radius * unit[None]
     sphere_slots = jnp.repeat(sphere_mask, unit.shape[0], total_repeat_length=centers.shape[0] * unit.shape[0])
-    return (jnp.concatenate([static_points, spheres.reshape(-1, 3)], axis=0),
-            jnp.concatenate([static_mask, sphere_slots], axis=0))
+    return concatenate(PointCloud(static_points, static_mask), PointCloud(spheres.reshape(-1, 3), sphere_slots))
 
 
 def _direct(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask) -> Array:
     """The straightforward minima (216,): every offset against every slot."""
     del anchor
-    points, mask = _cloud(static_points, static_mask, unit, centers, radius, sphere_mask)
+    cloud = _cloud(static_points, static_mask, unit, centers, radius, sphere_mask)
     offsets = jnp.asarray(fit_offsets(), query.dtype)
-
-    def minimum(x):
-        d2 = sum_of_squares(points - x)
-        return jnp.min(jnp.where(mask, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype)))
-
-    return jax.vmap(minimum)(query + offsets)
+    return jax.vmap(lambda x: jnp.min(squared_distances(x, cloud)))(query + offsets)
 
 
 def _spread_bits(x: Array) -> Array:
@@ -222,9 +223,21 @@ def _rule(axis_size, in_batched, *args):
     static_points, static_mask, unit = args[2:5]
 
     def pruned(rows, static_blocks, sphere_blocks, whole_groups=0):
-        take = (lambda x: x) if rows is None else (lambda x: x[rows])
-        return _pruned_batch(take(query), take(anchor), static_points, static_mask, unit, take(centers), take(radius),
-                             take(sphere_mask), static_blocks, sphere_blocks, whole_groups)
+        parts = [query, anchor, centers, radius, sphere_mask]
+        if rows is not None:
+            parts = [x[rows] for x in parts]
+        # in slices of ROWS_PER_SLICE queries: the (rows, 216, K) intermediates stay small
+        size = parts[0].shape[0]
+        step = ROWS_PER_SLICE if size % ROWS_PER_SLICE == 0 else size
+        sliced = [x.reshape((size // step, step) + x.shape[1:]) for x in parts]
+
+        def one(p):
+            q, a, c, r, m = p
+            return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
+                                 whole_groups)
+
+        minima, complete = jax.lax.map(one, sliced)
+        return minima.reshape(size, -1), complete.reshape(size)
 
     fast, complete = pruned(None, STATIC_BLOCKS, SPHERE_BLOCKS)
     hard = ~complete
@@ -242,7 +255,9 @@ def _rule(axis_size, in_batched, *args):
     sizes = _subset_sizes(axis_size)
     level = jnp.sum(jnp.sum(hard) > jnp.asarray([0] + sizes[:-1]))
     out, ok = jax.lax.switch(level, [lambda: (fast, jnp.asarray(True))] + [redo(s) for s in sizes])
-    return jax.lax.cond(ok, lambda: out, lambda: direct(*batched)), True
+    # the straightforward evaluation a few queries at a time (its (216, N) distances are large)
+    return jax.lax.cond(ok, lambda: out, lambda: jax.lax.map(lambda a: _direct(*a), tuple(batched),
+                                                             batch_size=ROWS_PER_SLICE // 8)), True
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,

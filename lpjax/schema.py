@@ -198,7 +198,8 @@ class Sim:
     control_dt: float = key(0.02, gt=0, doc="[s] control period")
     order: str = key("sequential", choices=ORDERS)
     dtype: str = key("float32", choices=("float32", "float64"))
-    nearest: str = key("matmul", choices=("direct", "matmul"), doc="nearest-point computation")
+    nearest: str = key("matmul", choices=("direct", "matmul"),
+                       doc="nearest-point and quadratic-fit computation (same results)")
 
 
 @dataclass

@@ -11,23 +11,25 @@ import subprocess
 import sys
 import textwrap
 
+import pytest
+
 ENV = {**os.environ, "JAX_PLATFORMS": "cpu",
        "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip()}
 
 SAMPLES_SCRIPT = textwrap.dedent("""
-    import json
+    import json, sys
     import numpy as np, jax, jax.numpy as jnp
     from lpjax import barrier, fit_samples, sweep
     from lpjax.config import scenario_from_config
     from lpjax.rollout import perceived_cloud, perceived_nearest
 
     report = {}
-    for name in ("doorway", "intersection"):
+    count = int(sys.argv[1])
+    for name in sys.argv[2:]:
         (cfg, _), = sweep.compose_points([sweep.GridPoint([f"scenario={name}", "fidelity=reference"], {})])
         scenario = scenario_from_config(cfg)
         k = scenario.starts.shape[0]
         rng = np.random.default_rng(3)
-        count = 192
         # robots near the obstacles and each other: the nearest point anywhere from the surfaces to
         # inside the other robot's sphere (where the first pass cannot decide)
         centres = np.asarray(scenario.static_cloud.points)[rng.integers(0, scenario.static_cloud.points.shape[0], count)]
@@ -78,13 +80,23 @@ SAMPLES_SCRIPT = textwrap.dedent("""
 """)
 
 
-def test_pruned_fit_samples_equal_the_full_evaluation():
-    result = subprocess.run([sys.executable, "-c", SAMPLES_SCRIPT], capture_output=True, text=True, env=ENV, timeout=900)
+def check_samples(count, scenarios):
+    result = subprocess.run([sys.executable, "-c", SAMPLES_SCRIPT, str(count), *scenarios], capture_output=True,
+                            text=True, env=ENV, timeout=900, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads(result.stdout.strip().splitlines()[-1])
     for name, row in report.items():
         # both passes were exercised: some queries decided on the first pass, some not
         assert 0 < row["first_pass_complete"] < row["queries"], (name, row)
+
+
+def test_pruned_fit_samples_equal_the_full_evaluation():
+    check_samples(96, ["doorway"])
+
+
+@pytest.mark.slow
+def test_pruned_fit_samples_equal_the_full_evaluation_more_queries_and_scenarios():
+    check_samples(384, ["doorway", "intersection"])
 
 
 ROLLOUT_SCRIPT = textwrap.dedent("""
@@ -102,13 +114,14 @@ ROLLOUT_SCRIPT = textwrap.dedent("""
         metrics, _ = batching.simulate_chunk(seeds, np.full(runs, 0.02), np.arange(runs) == 0, scenario, params, config)
         return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.control_dt))
 
-    base = ["scenario=doorway", "fidelity=reference", "sim.steps=60"]
+    base = ["scenario=doorway", "fidelity=reference", "sim.steps=160"]  # collisions from step ~116: overlapping robots
     direct, fast = rows(base + ["sim.nearest=direct"]), rows(base + ["sim.nearest=matmul"])
     pd.testing.assert_frame_equal(direct, fast, check_exact=True)
-    print(direct.status.value_counts().to_dict())
+    assert (direct.status == "collision").any(), direct.status.value_counts()
 """)
 
 
 def test_reference_rollout_rows_equal_the_straightforward_fit():
-    result = subprocess.run([sys.executable, "-c", ROLLOUT_SCRIPT], capture_output=True, text=True, env=ENV, timeout=900)
+    result = subprocess.run([sys.executable, "-c", ROLLOUT_SCRIPT], capture_output=True, text=True, env=ENV,
+                            timeout=900, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
