@@ -117,20 +117,26 @@ def _block_balls(table: Array, slot_ok: Array, block: int) -> tuple[Array, Array
     return centre, radius
 
 
+def _ordered(points: Array, mask: Array | None = None) -> tuple[Array, Array]:
+    """``points`` (N, 3) and ``mask`` (N,) (default all valid) in :func:`spatial_order`."""
+    mask = jnp.ones(points.shape[:1], bool) if mask is None else mask
+    order = spatial_order(points, mask)
+    return points[order], mask[order]
+
+
 def _norm(x: Array) -> Array:
     return jnp.sqrt(sum_of_squares(x))
 
 
 def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, affine: bool, capacity: int,
                  whole_groups: int = 0):
-    """One part of the cloud: the candidate points (C, K, 3) (non-candidates' slots at +inf) and
+    """One part of the cloud (``table`` in :func:`spatial_order`): the candidate points (C, K, 3) (non-candidates' slots at +inf) and
     whether each query kept no more blocks than it gathered (C,). ``whole_groups`` > 0: gather every
     block of the first ``whole_groups`` unmasked groups instead (no test)."""
     dtype = query.dtype
     eps = jnp.finfo(dtype).eps
     count = query.shape[0]
-    order = spatial_order(table, slot_mask)
-    screened = nearest_lib.screen(query, table[order], slot_mask[order], base, scale, group_mask, affine, BLOCK)
+    screened = nearest_lib.screen(query, table, slot_mask, base, scale, group_mask, affine, BLOCK)
     blocks_per_group = screened.blocks_per_group
     if whole_groups:
         groups = nearest_lib.first_blocks(group_mask, whole_groups)  # (C, G')
@@ -177,8 +183,12 @@ def _offset_minima(query: Array, points: Array) -> Array:
 
 
 def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask,
-                  static_blocks: int, sphere_blocks: int, whole_groups: int = 0) -> tuple[Array, Array]:
-    """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,))."""
+                  static_blocks: int, sphere_blocks: int, whole_groups: int = 0,
+                  ordered: bool = False) -> tuple[Array, Array]:
+    """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,)).
+    ``ordered``: the tables are already in :func:`spatial_order` (see :func:`_ordered`)."""
+    if not ordered:
+        (static_points, static_mask), unit = _ordered(static_points, static_mask), _ordered(unit)[0]
     dtype = query.dtype
     eps = jnp.finfo(dtype).eps
     count = query.shape[0]
@@ -220,7 +230,8 @@ def _rule(axis_size, in_batched, *args):
     if in_batched[2] or in_batched[3] or in_batched[4]:  # per-run tables: nothing shared to order and screen
         return direct(*batched), True
     query, anchor, _, _, _, centers, radius, sphere_mask = batched
-    static_points, static_mask, unit = args[2:5]
+    # the shared tables in spatial order, once per batch
+    (static_points, static_mask), unit = _ordered(*args[2:4]), _ordered(args[4])[0]
 
     def pruned(rows, static_blocks, sphere_blocks, whole_groups=0):
         parts = [query, anchor, centers, radius, sphere_mask]
@@ -234,7 +245,7 @@ def _rule(axis_size, in_batched, *args):
         def one(p):
             q, a, c, r, m = p
             return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
-                                 whole_groups)
+                                 whole_groups, ordered=True)
 
         minima, complete = jax.lax.map(one, sliced)
         return minima.reshape(size, -1), complete.reshape(size)
