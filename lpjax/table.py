@@ -10,7 +10,7 @@ Each cell is ``mc.runs`` perturbed runs plus the nominal run, through the same b
 simulator as ``lpjax.sweep``. Columns as in the paper: collisions, deadlocks, success % (with
 Wilson 95% intervals), time R1 / R2 (the shared clock, mean over successful runs, as the paper
 reports N/A without success), speed and |change of speed| R1 / R2 in the constrained region,
-plus numerical failures and the compute time per control step (one run, all its robots,
+plus numerical and planning failures and the compute time per control step (one run, all its robots,
 amortised over a batch on this machine). The paper's published row follows each of ours.
 Written as ``table.md``, ``table.csv`` and ``table.tex`` next to the sweep's outputs.
 """
