@@ -16,31 +16,39 @@ def save_records(path: str, records: list[dict]) -> None:
     np.savez_compressed(path, **arrays)
 
 
-def plot_trajectories(path: str, records: list[dict], cfg) -> None:
-    """Top-down (x, y) paths of every recorded run over the obstacle spheres."""
+def plot_trajectories(path: str, records: list[dict], cfg=None) -> None:
+    """Top-down (x, y) paths of every recorded run over the obstacle spheres: one panel per recorded
+    group (static configuration), drawn with that group's scenario and titled with its controller.
+    A record's config is ``record["cfg"]`` (``cfg``: the fallback for records without one)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from omegaconf import OmegaConf
 
-    fig, ax = plt.subplots(figsize=(6, 6))
-    centers = np.asarray(cfg.scenario.obstacles.centers, dtype=float)
-    radii = np.broadcast_to(np.asarray(cfg.scenario.obstacles.radii, dtype=float), (len(centers),))
-    for c, r in zip(centers, radii):
-        ax.add_patch(plt.Circle((c[0], c[1]), r, color="0.6"))
+    from lpjax.scenario import obstacle_spheres
+
+    fig, axes = plt.subplots(1, len(records), figsize=(6 * len(records), 6), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for record in records:
+    for ax, record in zip(axes[0], records):
+        group_cfg = record.get("cfg", cfg)
+        obstacles = OmegaConf.to_container(group_cfg.scenario.obstacles)
+        centers, radii = obstacle_spheres(obstacles["centers"], obstacles["radii"])
+        for c, r in zip(centers, radii):
+            ax.add_patch(plt.Circle((c[0], c[1]), r, color="0.6"))
+        replayed = int(group_cfg.controller.get("replayed_robot", -1))
         positions = record["records"].position  # (runs, T, k, 3)
-        for j, run in enumerate(record["run"]):
+        for j, _ in enumerate(record["run"]):
             for i in range(positions.shape[2]):
+                label = (f"robot {i}" + (" (replayed)" if i == replayed else "")) if j == 0 else None
                 ax.plot(positions[j, :, i, 0], positions[j, :, i, 1], color=colors[i % len(colors)], lw=1,
-                        label=f"robot {i}" if j == 0 else None)
-    goals = np.asarray(cfg.scenario.goals, dtype=float)
-    ax.scatter(goals[:, 0], goals[:, 1], marker="*", color="k", label="goal", zorder=3)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title(f"{cfg.scenario.name}: {cfg.controller.name}")
-    ax.legend(loc="best", fontsize=8)
+                        ls="--" if i == replayed else "-", label=label)
+        goals = np.asarray(group_cfg.scenario.goals, dtype=float)
+        ax.scatter(goals[:, 0], goals[:, 1], marker="*", color="k", label="goal", zorder=3)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"{group_cfg.scenario.name}: {group_cfg.controller.name}")
+        ax.legend(loc="best", fontsize=8)
     fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)

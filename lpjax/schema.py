@@ -552,6 +552,9 @@ def validate(cfg) -> None:
     if replayed >= len(starts):
         raise ConfigError(error_line("controller.replayed_robot", replayed,
                                      f"-1 or a robot index in [0, {len(starts)}) (scenario.starts)"))
+    if replayed >= 0 and len(starts) < 2:
+        raise ConfigError(error_line("controller.replayed_robot", replayed,
+                                     "-1 with one robot (a replay needs another robot to control)"))
     if replayed >= 0 and method != "livepoint":
         raise ConfigError(error_line("controller.replayed_robot", replayed,
                                      f"-1 with controller.method={method} (a replay needs method livepoint)"))

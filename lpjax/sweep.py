@@ -288,7 +288,8 @@ def record_runs(plan: GroupPlan, configs):
     inputs = None if run_inputs is None else run_inputs(plan.seed[index], plan.noise[index], plan.nominal[index])
     _, records = batching.simulate_chunk(plan.seed[index], plan.noise[index], plan.nominal[index], scenario, params,
                                          config, inputs)
-    return {"index": index, "run": plan.run[index], "scenario": scenario, "records": jax.tree.map(np.asarray, records)}
+    return {"index": index, "run": plan.run[index], "scenario": scenario, "records": jax.tree.map(np.asarray, records),
+            "cfg": first}
 
 
 def sweep_manifest(points: list[GridPoint], configs, grid_keys: list[str], plans: list[GroupPlan]) -> dict:
@@ -385,7 +386,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             from lpjax.plots import plot_trajectories, save_records
 
             save_records(os.path.join(output_dir, "trajectories.npz"), records)
-            plot_trajectories(os.path.join(output_dir, "trajectories.png"), records, first)
+            plot_trajectories(os.path.join(output_dir, "trajectories.png"), records)
         # the shard's finished tables, for lpjax.merge
         write_json(os.path.join(output_dir, "complete.json"),
                    {"fingerprint": manifest["fingerprint"], "outputs": {name: file_sha256(path)

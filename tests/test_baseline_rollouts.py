@@ -64,6 +64,8 @@ def test_single_counts_contact_with_the_replayed_sphere_as_a_collision():
 def test_replayed_robot_is_checked_against_the_scenario():
     with pytest.raises(ConfigError, match=r"controller.replayed_robot=2: .*\[0, 2\)"):
         compose_config("controller=single", "controller.replayed_robot=2")
+    with pytest.raises(ConfigError, match="controller.replayed_robot=0: .*one robot"):
+        compose_config("controller=single", "scenario=forest")
     with pytest.raises(ConfigError, match="controller.replayed_robot=0: .*method=orca"):
         compose_config("controller=orca", "controller.replayed_robot=0")
 

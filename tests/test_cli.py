@@ -59,3 +59,25 @@ def test_non_editable_install_finds_its_configs(tmp_path):
                             capture_output=True, text=True, env=env, cwd=str(tmp_path), timeout=300)
     assert result.returncode == 0, result.stderr
     assert str(target) in result.stdout and "intersection" in result.stdout
+
+
+def test_recorded_groups_get_one_panel_each_with_their_own_scenario(tmp_path):
+    """Two static groups recorded (doorway, intersection): the npz holds both, and the plot has one
+    panel per group (before, every group was drawn into one panel over the first group's scenario)."""
+    import numpy as np
+    from PIL import Image
+
+    from lpjax.sweep import GridPoint, execute
+
+    result = execute([GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
+                                 f"hydra.run.dir={tmp_path / 'one'}"], {})], quiet=True)
+    one = Image.open(os.path.join(result["output_dir"], "trajectories.png")).size
+    result = execute([GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
+                                 f"hydra.run.dir={tmp_path / 'two'}", "scenario=intersection"], {"scenario": "intersection"}),
+                      GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
+                                 f"hydra.run.dir={tmp_path / 'two'}"], {"scenario": "doorway"})], quiet=True)
+    with np.load(os.path.join(result["output_dir"], "trajectories.npz")) as arrays:
+        assert {"group0_position", "group1_position"} <= set(arrays.files)
+        assert arrays["group0_position"].shape[0] == 2
+    two = Image.open(os.path.join(result["output_dir"], "trajectories.png")).size
+    assert two[0] > 1.6 * one[0]  # two panels side by side
