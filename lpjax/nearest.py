@@ -273,3 +273,100 @@ def _check(search: str) -> None:
     if search not in SEARCHES:
         raise ValueError(f"sim.nearest: {search!r} is not one of {SEARCHES}")
 
+
+
+#: Static spheres screened per query by :func:`nearest_on_static_spheres`.
+SPHERE_CANDIDATES = 2
+
+
+def _static_spheres_batch(query, points, mask, centers, radius, unit, sphere_candidates: int, block: int,
+                          candidates: int) -> tuple[Nearest, Array]:
+    """The search of :func:`nearest_on_static_spheres` for C queries; returns (result, complete (C,))."""
+    dtype = query.dtype
+    count, spheres, per_sphere = query.shape[0], centers.shape[0], unit.shape[0]
+    # every stored point of sphere j lies at least |q - c_j| - r from q (up to its own rounding)
+    offset = query[:, None, :] - centers[None]
+    lower = jnp.sqrt(sum_of_squares(offset)) - radius  # (C, S)
+    chosen_spheres = jnp.sort(jnp.argsort(lower, axis=1)[:, :sphere_candidates], axis=1)  # (C, Ks), index order
+    base = centers[chosen_spheres]
+    group_mask = jnp.ones(chosen_spheres.shape, bool)
+    scale = jnp.broadcast_to(radius, (count,))
+    screened = screen(query, unit, jnp.ones((per_sphere,), bool), base, scale, group_mask, True, block)
+    best = jnp.min(screened.block_min, axis=-1)
+    tolerance = screen_tolerance(screened, best)
+    near = screened.block_min <= (best + tolerance)[:, None]
+    chosen = first_blocks(near, candidates)
+    complete = (jnp.sum(near, axis=-1) <= candidates) & jnp.all(jnp.isfinite(best))
+    # the exact squared distances of the chosen blocks, to the stored points (as the straightforward search)
+    _, _, local_index, real = block_points(screened, chosen, base, scale, group_mask, True)
+    group, slot = local_index // per_sphere, local_index % per_sphere
+    flat_index = (jnp.take_along_axis(chosen_spheres, group.reshape(count, -1), axis=1).reshape(group.shape)
+                  * per_sphere + slot).astype(jnp.int32)
+    flat_index = jnp.where(real, flat_index, 0)
+    candidate_points = points[flat_index]
+    d2 = sum_of_squares(candidate_points - query[:, None, None, :])
+    d2 = jnp.where(mask[flat_index], d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
+    d2 = jnp.where(real, d2, jnp.inf)
+    d2, flat_index = d2.reshape(count, -1), flat_index.reshape(count, -1)
+    candidate_points = candidate_points.reshape(count, -1, 3)
+    minimum = jnp.min(d2, axis=-1, keepdims=True)
+    key = jnp.where(d2 == minimum, flat_index, jnp.iinfo(jnp.int32).max)
+    position = jnp.argmin(key, axis=-1)
+    take = lambda x: jnp.take_along_axis(x, position[:, None], axis=1)[:, 0]
+    point = jnp.take_along_axis(candidate_points, position[:, None, None], axis=1)[:, 0]
+    result = Nearest(take(d2), take(key), point)
+    # complete only if no other sphere can hold a point as near: its lower bound, less the stored
+    # points' rounding (a few eps of |c| + r), stays above the distance found
+    margin = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * (jnp.sqrt(sum_of_squares(centers)) + radius)  # (S,)
+    others = jnp.ones((count, spheres), bool).at[jnp.arange(count)[:, None], chosen_spheres].set(False)
+    found = jnp.sqrt(result.squared_distance)
+    clear = jnp.where(others, lower - margin[None] > found[:, None] * (1 + 4 * jnp.finfo(dtype).eps), True)
+    complete = complete & jnp.all(clear, axis=1) & jnp.all(mask)
+    return result, complete
+
+
+@functools.lru_cache(maxsize=None)
+def _static_search(sphere_candidates: int, block: int, candidates: int):
+    """The custom-vmapped static-sphere search (cached: one primitive per setting)."""
+
+    @jax.custom_batching.custom_vmap
+    def search(query, points, mask, centers, radius, unit):
+        ones = jnp.ones((1,), bool)
+        return _direct(query, points, mask, jnp.zeros((1, 3), points.dtype), jnp.ones((), points.dtype), ones, False)
+
+    @search.def_vmap
+    def rule(axis_size, in_batched, query, points, mask, centers, radius, unit):
+        if any(in_batched[1:]):  # per-run geometry: nothing shared to screen against
+            batched = [x if b else jnp.broadcast_to(x, (axis_size,) + x.shape)
+                       for x, b in zip((query, points, mask, centers, radius, unit), in_batched)]
+            return jax.vmap(search)(*batched), Nearest(True, True, True)
+        fast, complete = _static_spheres_batch(query, points, mask, centers, radius, unit, sphere_candidates, block,
+                                               candidates)
+        # otherwise the whole static table, screened (itself exact, with its own fallback)
+        table_search = _search(False, block, candidates)
+        fallback = lambda: jax.vmap(lambda q: table_search(q, points, mask, jnp.zeros((1, 3), points.dtype),
+                                                           jnp.ones((), points.dtype), jnp.ones((1,), bool)))(query)
+        out = jax.lax.cond(jnp.all(complete), lambda: fast, fallback)
+        return out, Nearest(True, True, True)
+
+    return search
+
+
+def nearest_on_static_spheres(query: Array, points: Array, mask: Array, centers: Array, radius: Array, unit: Array,
+                              search: str = "matmul", sphere_candidates: int = SPHERE_CANDIDATES,
+                              block: int = BLOCK, candidates: int = CANDIDATES) -> Nearest:
+    """:func:`nearest_in_cloud` of a static cloud made of sampled spheres of one radius: ``points``
+    (S M, 3) sphere-major, the stored fl(centers[s] + radius * unit[m]); ``mask`` (S M,); centers
+    (S, 3) [m]; radius () [m]; unit (M, 3) the shared pattern. The same slot, squared distance and
+    point as :func:`nearest_in_cloud` on (points, mask).
+
+    ``"matmul"`` under ``vmap`` screens only the ``sphere_candidates`` spheres with the smallest
+    lower bound |q - c| - r (one shared matrix product against the unit pattern) and recomputes the
+    chosen blocks' distances to the stored points; the batch takes the whole-table search
+    (:func:`nearest_in_cloud`) when some query's nearest point could lie on another sphere.
+    """
+    _check(search)
+    if search == "direct":
+        return nearest_in_cloud(query, points, mask, "direct")
+    return _static_search(sphere_candidates, block, candidates)(query, points, mask, centers,
+                                                               jnp.asarray(radius, points.dtype), unit)

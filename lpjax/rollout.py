@@ -245,7 +245,12 @@ def perceived_nearest(robot: Array, query: Array, positions: Array, present: Arr
     table and robot-sphere pattern with one matrix product per batch (:mod:`lpjax.nearest`).
     ``query`` (3,): the robot's own position; ``positions`` (k, 3): where it sees the robots.
     """
-    static = nearest_lib.nearest_in_cloud(query, scenario.static_cloud.points, scenario.static_cloud.mask, search)
+    if scenario.static_sphere_centers is not None:  # spheres of one radius: screen only the near ones
+        static = nearest_lib.nearest_on_static_spheres(
+            query, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.static_sphere_centers,
+            scenario.static_sphere_radius, scenario.robot_sphere_unit, search)
+    else:
+        static = nearest_lib.nearest_in_cloud(query, scenario.static_cloud.points, scenario.static_cloud.mask, search)
     others = present & (jnp.arange(positions.shape[0]) != robot)
     robots = nearest_lib.nearest_on_spheres(query, scenario.robot_sphere_unit, positions, robot_radius, others, search)
     # the cloud lists the static points first: a tie goes to the static point

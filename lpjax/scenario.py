@@ -39,6 +39,8 @@ class Scenario(NamedTuple):
     region_upper: Array
     orca_obstacles: Any = None  # lpjax.baselines.orca.Obstacles of the static spheres (controller=orca)
     mpc_obstacles: Any = None  # lpjax.baselines.mpc_cbf.DiscObstacles of the static spheres (controller=mpc_cbf)
+    static_sphere_centers: Any = None  # (S, 3): the static spheres when they share one radius (else None)
+    static_sphere_radius: Any = None  # (): that radius; static_cloud is then sphere-major on robot_sphere_unit
 
 
 def _as_points(value, name: str) -> np.ndarray:
@@ -91,6 +93,9 @@ def make_scenario(
         robot_sphere_unit=jnp.asarray(unit_sphere_grid(grid), dtype),
         region_lower=jnp.asarray(region_lower, dtype),
         region_upper=jnp.asarray(region_upper, dtype),
+        # one radius: the static cloud is c_s + r u on the shared pattern (nearest.nearest_on_static_spheres)
+        static_sphere_centers=jnp.asarray(centers, dtype) if len(centers) and np.all(radii == radii[0]) else None,
+        static_sphere_radius=jnp.asarray(radii[0], dtype) if len(centers) and np.all(radii == radii[0]) else None,
     )
 
 

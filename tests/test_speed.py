@@ -88,6 +88,37 @@ def test_pruned_sphere_search_equals_direct():
     assert_same(run("direct"), run("matmul"))
 
 
+def test_static_sphere_search_equals_the_whole_cloud_and_falls_back():
+    """Static spheres of one radius (the scenarios' clouds): screening only the nearest spheres gives
+    the slot, distance and point of the straightforward search of the whole cloud, for random queries
+    (the fast path decides all of them) and for queries at sphere centres (it cannot: the batch
+    takes the whole-table search)."""
+    rng = np.random.default_rng(3)
+    unit_np = unit_sphere_grid(21)
+    centres = rng.uniform(-2, 2, size=(6, 3))
+    unit = jnp.asarray(unit_np, jnp.float32)
+    points = (jnp.asarray(centres, jnp.float32)[:, None] + jnp.float32(0.25) * unit[None]).reshape(-1, 3)
+    mask = jnp.ones(points.shape[0], bool)
+    centres32 = jnp.asarray(centres, jnp.float32)
+    queries = jnp.asarray(rng.uniform(-3, 3, size=(256, 3)), jnp.float32)
+
+    def run(search, q):
+        return jax.jit(jax.vmap(lambda x: nearest.nearest_on_static_spheres(
+            x, points, mask, centres32, jnp.float32(0.25), unit, search)))(q)
+
+    direct = batched_search("direct", points, mask)
+    assert_same(direct(queries), run("matmul", queries))
+    _, complete = nearest._static_spheres_batch(queries, points, mask, centres32, jnp.float32(0.25), unit,
+                                                nearest.SPHERE_CANDIDATES, nearest.BLOCK, nearest.CANDIDATES)
+    assert bool(jnp.all(complete))
+    at_centres = jnp.concatenate([centres32[:2], queries[:30]])
+    _, complete = nearest._static_spheres_batch(at_centres, points, mask, centres32, jnp.float32(0.25), unit,
+                                                nearest.SPHERE_CANDIDATES, nearest.BLOCK, nearest.CANDIDATES)
+    assert not bool(jnp.all(complete))
+    assert_same(direct(at_centres), run("matmul", at_centres))
+    assert_same(direct(queries[:5]), run("direct", queries[:5]))
+
+
 EQUALITY_SCRIPT = textwrap.dedent("""
     import json, sys
     import numpy as np, pandas as pd
