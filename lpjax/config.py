@@ -35,11 +35,21 @@ def validate(cfg: DictConfig) -> None:
     schema.validate(cfg)
 
 
+def _obstacle_lists(cfg: DictConfig) -> tuple[list, object]:
+    """The configured obstacle centres (a list) and radii (a number or a list), as plain Python."""
+    o = cfg.scenario.obstacles
+    return OmegaConf.to_container(o.centers), OmegaConf.to_container(o.radii) if OmegaConf.is_list(o.radii) else o.radii
+
+
+def scenario_spheres(cfg: DictConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The static spheres of a composed config: centres (M, 3) [m] and radii (M,) [m]."""
+    return obstacle_spheres(*_obstacle_lists(cfg))
+
+
 def scenario_from_config(cfg: DictConfig) -> Scenario:
     s = cfg.scenario
     region = s.get("region", {}) or {}
-    centers = OmegaConf.to_container(s.obstacles.centers)
-    radii = OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(s.obstacles.radii) else s.obstacles.radii
+    centers, radii = _obstacle_lists(cfg)
     try:
         scenario = make_scenario(
             starts=OmegaConf.to_container(s.starts),
@@ -53,18 +63,19 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
-    if cfg.controller.get("method", "livepoint") == "orca":
+    method = cfg.controller.get("method", "livepoint")
+    if method in ("orca", "mpc_cbf"):
+        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
+    if method == "orca":
         from lpjax.baselines import orca
 
-        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
         polygons = orca.disc_polygons(sphere_centers[:, :2], sphere_radii, int(cfg.orca.polygon_sides)) \
             if len(sphere_centers) else []
         obstacles = orca.process_obstacles(polygons, dtype=np.dtype(dtype_of(cfg)))
         scenario = scenario._replace(orca_obstacles=jax.tree.map(jnp.asarray, obstacles))
-    elif cfg.controller.get("method", "livepoint") == "mpc_cbf":
+    elif method == "mpc_cbf":
         from lpjax.baselines import mpc_cbf
 
-        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
         scenario = scenario._replace(mpc_obstacles=mpc_cbf.make_disc_obstacles(
             sphere_centers[:, :2], sphere_radii, dtype=dtype_of(cfg)))
     return scenario
@@ -188,9 +199,7 @@ def run_inputs_from_config(cfg: DictConfig, scenario: Scenario):
         weights = load_weights(m.weights)
     except (FileNotFoundError, KeyError, ValueError) as error:
         raise ConfigError(f"mpnet.weights={m.weights!r}: {error}") from None
-    s = cfg.scenario
-    radii = OmegaConf.to_container(s.obstacles.radii) if OmegaConf.is_list(s.obstacles.radii) else s.obstacles.radii
-    centers, radii = obstacle_spheres(OmegaConf.to_container(s.obstacles.centers), radii)
+    centers, radii = scenario_spheres(cfg)
     starts = np.asarray(scenario.starts)
     static_map = disc_map_from_spheres(centers, radii, float(starts[0, 2]))
     planner = PlannerConfig(growth_steps=int(m.growth_steps), replan_rounds=int(m.replan_rounds), margin=float(m.margin))

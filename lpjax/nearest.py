@@ -183,27 +183,23 @@ def block_points(screened: Screen, chosen: Array, base, scale, group_mask, affin
     return points, valid, flat_index, slot < slots
 
 
-def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int,
-                  candidates: int) -> tuple[Nearest, Array]:
-    """The screen-and-recompute search for C queries (table, slot_mask shared); returns (result, complete (C,))."""
-    dtype = query.dtype
+def candidate_blocks(screened: Screen, candidates: int) -> tuple[Array, Array, Array]:
+    """The blocks that may hold the nearest slot: every block whose minimum screens within the
+    rounding bound of the best. Returns (the first ``candidates`` of them (C, K), whether there are
+    at most ``candidates`` (C,), the bound best + tolerance (C,))."""
+    best = jnp.min(screened.block_min, axis=-1)
+    bound = best + screen_tolerance(screened, best)
+    near = screened.block_min <= bound[:, None]
+    return first_blocks(near, candidates), jnp.sum(near, axis=-1) <= candidates, bound
+
+
+def exact_nearest(query: Array, points: Array, valid: Array, flat_index: Array, real: Array) -> Nearest:
+    """The nearest of candidate slots (C, K, B) with the straightforward arithmetic: points
+    (C, K, B, 3), valid (unmasked: else ``EMPTY_CLOUD_SQUARED_DISTANCE``), flat_index (ties to the
+    lowest), real (not padding: else never chosen)."""
     count = query.shape[0]
-    screened = screen(query, table, slot_mask, base, scale, group_mask, affine, block)
-    block_min = screened.block_min
-    best = jnp.min(block_min, axis=-1)
-    # candidates: every block whose minimum screens within the rounding bound of the best; complete
-    # when there are at most `candidates` of them (almost always one or two)
-    tolerance = screen_tolerance(screened, best)
-    near = block_min <= (best + tolerance)[:, None]
-    chosen = first_blocks(near, candidates)  # (C, K)
-    # completeness: no block outside the candidates screens within the bound
-    all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
-    complete = all_masked | ((jnp.sum(near, axis=-1) <= candidates) & (best + tolerance < EMPTY_CLOUD_SQUARED_DISTANCE))
-    # exact squared distances of the candidates, with the straightforward arithmetic
-    points, valid, flat_index, real = block_points(screened, chosen, base, scale, group_mask, affine)
-    diff = points - query[:, None, None, :]
-    d2 = sum_of_squares(diff)
-    d2 = jnp.where(valid, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
+    d2 = sum_of_squares(points - query[:, None, None, :])
+    d2 = jnp.where(valid, d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype))
     d2 = jnp.where(real, d2, jnp.inf)
     d2, flat_index, points = d2.reshape(count, -1), flat_index.reshape(count, -1), points.reshape(count, -1, 3)
     minimum = jnp.min(d2, axis=-1, keepdims=True)
@@ -211,7 +207,21 @@ def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool
     position = jnp.argmin(key, axis=-1)
     take = lambda x: jnp.take_along_axis(x, position[:, None], axis=1)[:, 0]
     point = jnp.take_along_axis(points, position[:, None, None], axis=1)[:, 0]
-    return Nearest(take(d2), take(key), point), complete
+    return Nearest(take(d2), take(key), point)
+
+
+def _pruned_batch(query, table, slot_mask, base, scale, group_mask, affine: bool, block: int,
+                  candidates: int) -> tuple[Nearest, Array]:
+    """The screen-and-recompute search for C queries (table, slot_mask shared); returns (result, complete (C,))."""
+    screened = screen(query, table, slot_mask, base, scale, group_mask, affine, block)
+    # candidates: complete when there are at most `candidates` blocks within the bound (almost
+    # always one or two) and no block outside them screens within it
+    chosen, decided, bound = candidate_blocks(screened, candidates)  # (C, K)
+    all_masked = ~(jnp.any(group_mask, axis=1) & jnp.any(slot_mask))
+    complete = all_masked | (decided & (bound < EMPTY_CLOUD_SQUARED_DISTANCE))
+    # exact squared distances of the candidates, with the straightforward arithmetic
+    points, valid, flat_index, real = block_points(screened, chosen, base, scale, group_mask, affine)
+    return exact_nearest(query, points, valid, flat_index, real), complete
 
 
 @functools.lru_cache(maxsize=None)
@@ -292,29 +302,15 @@ def _static_spheres_batch(query, points, mask, centers, radius, unit, sphere_can
     group_mask = jnp.ones(chosen_spheres.shape, bool)
     scale = jnp.broadcast_to(radius, (count,))
     screened = screen(query, unit, jnp.ones((per_sphere,), bool), base, scale, group_mask, True, block)
-    best = jnp.min(screened.block_min, axis=-1)
-    tolerance = screen_tolerance(screened, best)
-    near = screened.block_min <= (best + tolerance)[:, None]
-    chosen = first_blocks(near, candidates)
-    complete = (jnp.sum(near, axis=-1) <= candidates) & jnp.all(jnp.isfinite(best))
+    chosen, decided, bound = candidate_blocks(screened, candidates)
+    complete = decided & jnp.isfinite(bound)
     # the exact squared distances of the chosen blocks, to the stored points (as the straightforward search)
     _, _, local_index, real = block_points(screened, chosen, base, scale, group_mask, True)
     group, slot = local_index // per_sphere, local_index % per_sphere
     flat_index = (jnp.take_along_axis(chosen_spheres, group.reshape(count, -1), axis=1).reshape(group.shape)
                   * per_sphere + slot).astype(jnp.int32)
     flat_index = jnp.where(real, flat_index, 0)
-    candidate_points = points[flat_index]
-    d2 = sum_of_squares(candidate_points - query[:, None, None, :])
-    d2 = jnp.where(mask[flat_index], d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, dtype))
-    d2 = jnp.where(real, d2, jnp.inf)
-    d2, flat_index = d2.reshape(count, -1), flat_index.reshape(count, -1)
-    candidate_points = candidate_points.reshape(count, -1, 3)
-    minimum = jnp.min(d2, axis=-1, keepdims=True)
-    key = jnp.where(d2 == minimum, flat_index, jnp.iinfo(jnp.int32).max)
-    position = jnp.argmin(key, axis=-1)
-    take = lambda x: jnp.take_along_axis(x, position[:, None], axis=1)[:, 0]
-    point = jnp.take_along_axis(candidate_points, position[:, None, None], axis=1)[:, 0]
-    result = Nearest(take(d2), take(key), point)
+    result = exact_nearest(query, points[flat_index], mask[flat_index], flat_index, real)
     # complete only if no other sphere can hold a point as near: its lower bound, less the stored
     # points' rounding (a few eps of |c| + r), stays above the distance found
     margin = SCREEN_TOLERANCE_EPS * jnp.finfo(dtype).eps * (jnp.sqrt(sum_of_squares(centers)) + radius)  # (S,)

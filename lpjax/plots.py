@@ -24,16 +24,14 @@ def plot_trajectories(path: str, records: list[dict], cfg=None) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from omegaconf import OmegaConf
 
-    from lpjax.scenario import obstacle_spheres
+    from lpjax.config import scenario_spheres
 
     fig, axes = plt.subplots(1, len(records), figsize=(6 * len(records), 6), squeeze=False)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, record in zip(axes[0], records):
         group_cfg = record.get("cfg", cfg)
-        obstacles = OmegaConf.to_container(group_cfg.scenario.obstacles)
-        centers, radii = obstacle_spheres(obstacles["centers"], obstacles["radii"])
+        centers, radii = scenario_spheres(group_cfg)
         for c, r in zip(centers, radii):
             ax.add_patch(plt.Circle((c[0], c[1]), r, color="0.6"))
         replayed = int(group_cfg.controller.get("replayed_robot", -1))

@@ -86,6 +86,7 @@ def make_scenario(
         static_cloud = sphere_surface_cloud(jnp.asarray(centers, dtype), jnp.asarray(radii, dtype), grid)
     else:  # one masked slot keeps shapes non-empty
         static_cloud = PointCloud(jnp.zeros((1, 3), dtype), jnp.zeros((1,), bool))
+    one_radius = bool(len(centers)) and bool(np.all(radii == radii[0]))
     return Scenario(
         starts=jnp.asarray(starts, dtype),
         goals=jnp.asarray(goals, dtype),
@@ -94,8 +95,8 @@ def make_scenario(
         region_lower=jnp.asarray(region_lower, dtype),
         region_upper=jnp.asarray(region_upper, dtype),
         # one radius: the static cloud is c_s + r u on the shared pattern (nearest.nearest_on_static_spheres)
-        static_sphere_centers=jnp.asarray(centers, dtype) if len(centers) and np.all(radii == radii[0]) else None,
-        static_sphere_radius=jnp.asarray(radii[0], dtype) if len(centers) and np.all(radii == radii[0]) else None,
+        static_sphere_centers=jnp.asarray(centers, dtype) if one_radius else None,
+        static_sphere_radius=jnp.asarray(radii[0], dtype) if one_radius else None,
     )
 
 

@@ -471,25 +471,34 @@ def _error_line(error: Exception) -> str | None:
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
+def run_command(prog: str, doc: str, argv: list[str] | None, body) -> int:
+    """The frame of lpjax's commands: ``-h``/``--help`` prints ``doc``; ``body(argv)`` runs and its
+    int is the exit code; a user error (config, store, Hydra grammar) is one line on stderr, exit 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
+        print(doc)
         return 0
     try:
-        if any(a in ("-m", "--multirun") for a in argv):
-            _multirun(argv)
-            return 0
-        _, points = expand_overrides(argv)
-        result = execute(points)
+        return body(argv)
     except Exception as error:
         line = _error_line(error)
         if line is None:
             raise
-        print(f"lpjax.sweep: error: {line}", file=sys.stderr)
+        print(f"{prog}: error: {line}", file=sys.stderr)
         return 2
-    print(report(result))
+
+
+def _sweep(argv: list[str]) -> int:
+    if any(a in ("-m", "--multirun") for a in argv):
+        _multirun(argv)
+        return 0
+    _, points = expand_overrides(argv)
+    print(report(execute(points)))
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command("lpjax.sweep", __doc__, argv, _sweep)
 
 
 if __name__ == "__main__":

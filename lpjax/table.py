@@ -177,21 +177,16 @@ def to_latex(table: pd.DataFrame) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lpjax.sweep import _error_line, execute, expand_overrides
+    from lpjax.sweep import run_command
 
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if any(a in ("-h", "--help") for a in argv):
-        print(__doc__)
-        return 0
-    try:
-        _, points = expand_overrides(table_overrides(argv))
-        result = execute(points)
-    except Exception as error:  # user errors (config, store, override grammar): one line, exit 2
-        line = _error_line(error)
-        if line is None:
-            raise
-        print(f"lpjax.table: error: {line}", file=sys.stderr)
-        return 2
+    return run_command("lpjax.table", __doc__, argv, _table)
+
+
+def _table(argv: list[str]) -> int:
+    from lpjax.sweep import execute, expand_overrides
+
+    _, points = expand_overrides(table_overrides(argv))
+    result = execute(points)
     runs = result["runs"]
     grid_keys = [k for k in points[0].values] if points else []
     summary_keys = ["scenario", "controller"] + [k for k in grid_keys if k not in ("scenario", "controller")]
