@@ -16,6 +16,7 @@ sim:
   order: sequential   # sequential (the paper's: robot i sees robots before it moved) | simultaneous
   dtype: float32      # float32 | float64
   nearest: matmul     # nearest-point search and quadratic-fit samples: matmul (screened, pruned, exact) | direct; same results
+  early_exit: true    # a batch stops stepping once all its runs have ended (same results); false: always `steps` steps
 
 plant:
   mass: 0.92          # [kg]

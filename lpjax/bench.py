@@ -10,7 +10,10 @@ devices :func:`lpjax.runtime.configure` set up. A workload is a list of Hydra ov
 Prints one table row per workload, then one JSON object per workload, one per line (the last
 line is the last workload's object) with: workload, overrides, runs, steps, robots, chunk, devices, wall_s (compile
 included), compile_s (wall time spent tracing, lowering and compiling, from JAX's own timers;
-small on a persistent-cache hit), run_s, runs_per_s, robot_steps_per_s, peak_rss_mb (the process's peak
+small on a persistent-cache hit), run_s, runs_per_s, mean_steps_run (control steps a run was
+simulated for: with ``sim.early_exit`` a batch stops when all its runs have ended, so this can be
+below ``steps``), robot_steps_per_s (simulated robot-steps: runs x mean_steps_run x robots, per
+second of wall time), peak_rss_mb (the process's peak
 resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
 compile_cache, cpu_s (user + system CPU time of the process: on a shared machine a steadier
 measure of the work than wall time).
@@ -91,23 +94,27 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     noises = np.full(runs, float(cfg.mc.init_noise))
     nominal = np.arange(runs) == 0
     width = len(shard_devices(devices))
-    counts = np.zeros(len(STATUS_NAMES), np.int64)  # only this is kept per chunk: memory does not grow with runs
+    counts = np.zeros(len(STATUS_NAMES), np.int64)  # only these are kept per chunk: memory does not grow with runs
+    steps_run = 0
     compile_before = len(_compile_intervals)
     cpu_before = _cpu_seconds()
     started = time.perf_counter()
     for _, _, (metrics, _) in batching.iterate_chunks(seeds, noises, nominal, params, scenario, config,
                                                       int(cfg.mc.chunk), devices=devices):
         counts += np.bincount(metrics.status, minlength=len(STATUS_NAMES))
+        steps_run += int(np.sum(metrics.steps_run))
     wall = time.perf_counter() - started
     cpu = _cpu_seconds() - cpu_before
     compile_s = _covered_seconds(_compile_intervals[compile_before:])
     device = jax.devices()[0]
-    robot_steps = runs * config.steps * config.num_robots
+    robot_steps = steps_run * config.num_robots
     return {
         "workload": name,
         "overrides": overrides,
         "runs": runs,
         "steps": config.steps,
+        "mean_steps_run": round(steps_run / runs, 1),
+        "early_exit": config.early_exit,
         "substeps": config.substeps,
         "robots": config.num_robots,
         "chunk": -(-min(int(cfg.mc.chunk), runs) // width) * width,
@@ -132,7 +139,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
 
 
 def format_table(rows: list[dict]) -> str:
-    columns = ("workload", "runs", "chunk", "devices", "wall_s", "compile_s", "cpu_s", "runs_per_s",
+    columns = ("workload", "runs", "chunk", "devices", "mean_steps_run", "wall_s", "compile_s", "cpu_s", "runs_per_s",
                "robot_steps_per_s", "peak_rss_mb", "device")
     cells = [[str(r[c]) for c in columns] for r in rows]
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]

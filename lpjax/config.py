@@ -101,6 +101,7 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         yielding_robot=str(cfg.fidelity.yielding_robot),
         stop_at_collision=bool(cfg.fidelity.stop_at_collision),
         nearest=str(cfg.sim.get("nearest", "matmul")),
+        early_exit=bool(cfg.sim.get("early_exit", True)),
         method=str(cfg.controller.get("method", "livepoint")),
         orca_max_neighbors=int(cfg.orca.max_neighbors),
         mpc=mpc_config(cfg),

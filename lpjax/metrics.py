@@ -32,7 +32,8 @@ class RunMetrics(NamedTuple):
     one control period per moving robot, 0.04 s per two-robot step); region_* (k,): sums and
     counts of speed and |change of speed| inside the constrained region; previous_speed,
     previous_in_region (k,); min_robot_distance, min_obstacle_clearance; h_negative_steps;
-    liveness_activations; qp_infeasible_steps.
+    liveness_activations; qp_infeasible_steps; steps_run: control steps simulated while the run was
+    running (with ``sim.early_exit`` a batch's loop ends when every run has ended).
     """
 
     status: Array
@@ -53,6 +54,7 @@ class RunMetrics(NamedTuple):
     h_negative_steps: Array
     liveness_activations: Array
     qp_infeasible_steps: Array
+    steps_run: Array
 
 
 def initial_metrics(num_robots: int, dtype) -> RunMetrics:
@@ -77,6 +79,7 @@ def initial_metrics(num_robots: int, dtype) -> RunMetrics:
         h_negative_steps=jnp.asarray(0, jnp.int32),
         liveness_activations=jnp.asarray(0, jnp.int32),
         qp_infeasible_steps=jnp.asarray(0, jnp.int32),
+        steps_run=jnp.asarray(0, jnp.int32),
     )
 
 

@@ -7,7 +7,7 @@ nominal run), ``seed`` (the run's own seed),
 [s, physical], ``arrival_clock_<i>`` [s, the paper's shared clock], ``region_speed_<i>``,
 ``region_dspeed_<i>`` [m/s] (empty when never measured), then ``min_robot_distance``,
 ``min_obstacle_clearance`` [m], ``h_negative_steps``, ``liveness_activations``,
-``qp_infeasible_steps``.
+``qp_infeasible_steps``, ``steps_run`` (control steps simulated while the run was running).
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ def run_rows(metrics: RunMetrics, control_dt: np.ndarray) -> pd.DataFrame:
     for name in ("min_robot_distance", "min_obstacle_clearance"):
         value = np.asarray(getattr(m, name)).astype(np.float64)
         rows[name] = np.where(value >= NO_DISTANCE, np.nan, value)
-    for name in ("h_negative_steps", "liveness_activations", "qp_infeasible_steps"):
+    for name in ("h_negative_steps", "liveness_activations", "qp_infeasible_steps", "steps_run"):
         rows[name] = np.asarray(getattr(m, name))
     return pd.DataFrame(rows)
 

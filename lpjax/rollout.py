@@ -77,6 +77,7 @@ class SimConfig:
     yielding_robot: str = "slower"
     stop_at_collision: bool = True
     nearest: str = "matmul"
+    early_exit: bool = True
     method: str = "livepoint"
     orca_max_neighbors: int = 10
     mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
@@ -614,6 +615,7 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         liveness_activations=metrics.liveness_activations + decision.flagged.astype(jnp.int32),
         qp_infeasible_steps=metrics.qp_infeasible_steps
         + jnp.any(controlled & ~diags.constraint_feasible).astype(jnp.int32),
+        steps_run=metrics.steps_run + running.astype(jnp.int32),
     )
     new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1, warm_start)
     record = None
@@ -651,8 +653,19 @@ def rollout(positions: Array, scenario: Scenario, params: SimParams, config: Sim
         _, _, source = rollout(positions, scenario, params, config.replay_source, inputs)
         inputs = inputs._replace(replay_position=source.position, replay_velocity=source.velocity)
 
-    def scan_step(carry, _):
-        return control_step(carry, scenario, params, config, inputs)
+    carry = initial_carry(positions, config)
+    if config.early_exit and not config.record:
+        # an ended run's carry no longer changes (every update is masked by its status), so stopping
+        # at its end gives the same metrics and states; batched by vmap, the loop runs until every
+        # run of the batch has ended -- the batch stops early when all its runs collide or arrive
+        def unfinished(carry):
+            return (carry.step < config.steps) & (carry.metrics.status == metrics_lib.RUNNING)
 
-    carry, records = jax.lax.scan(scan_step, initial_carry(positions, config), None, length=config.steps)
+        carry = jax.lax.while_loop(unfinished, lambda c: control_step(c, scenario, params, config, inputs)[0], carry)
+        records = None
+    else:  # a fixed-length scan: per-step records, reverse-mode differentiation
+        def scan_step(carry, _):
+            return control_step(carry, scenario, params, config, inputs)
+
+        carry, records = jax.lax.scan(scan_step, carry, None, length=config.steps)
     return metrics_lib.finalize(carry.metrics), carry.states, records

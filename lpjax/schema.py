@@ -233,6 +233,8 @@ class Sim:
     dtype: str = key("float32", choices=("float32", "float64"))
     nearest: str = key("matmul", choices=("direct", "matmul"),
                        doc="nearest-point and quadratic-fit computation (same results)")
+    early_exit: bool = key(True, doc="stop a batch's step loop once all its runs have ended (same results); "
+                                     "false: always sim.steps steps (lax.scan)")
 
 
 @dataclass

@@ -115,7 +115,7 @@ ROLLOUT_SCRIPT = textwrap.dedent("""
         return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.control_dt))
 
     base = ["scenario=doorway", "fidelity=reference", "sim.steps=160"]  # collisions from step ~116: overlapping robots
-    direct, fast = rows(base + ["sim.nearest=direct"]), rows(base + ["sim.nearest=matmul"])
+    direct, fast = rows(base + ["sim.nearest=direct", "sim.early_exit=false"]), rows(base + ["sim.nearest=matmul"])
     pd.testing.assert_frame_equal(direct, fast, check_exact=True)
     assert (direct.status == "collision").any(), direct.status.value_counts()
 """)

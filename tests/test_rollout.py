@@ -52,6 +52,36 @@ def test_run_alone_equals_run_inside_a_batch():
             np.testing.assert_array_equal(value[0], getattr(batch, name)[i], err_msg=name)
 
 
+def test_early_exit_equals_the_fixed_length_scan():
+    """The batch's loop that stops when all its runs have ended (``sim.early_exit``) gives the
+    fixed-length scan's metrics bit for bit: intersection runs that succeed and time out, and one whose start is NaN (numerical failure at step 0)."""
+    import dataclasses
+
+    with jax.enable_x64(False):
+        cfg = compose_config("scenario=intersection", "sim.steps=139")
+        scenario, sim, params = build(cfg)
+        count = 12
+        seeds = np.array([run_seed(0, i) for i in range(count)], np.uint32)
+        noises = np.where(np.arange(count) == 5, np.nan, 0.02).astype(np.float32)
+        stacked = batching.stack_params([params], [count])
+        nominal = np.zeros(count, bool)
+        early = batching.simulate_chunk(seeds, noises, nominal, scenario, stacked, sim)
+        scan = batching.simulate_chunk(seeds, noises, nominal, scenario, stacked,
+                                       dataclasses.replace(sim, early_exit=False))
+    assert sim.early_exit
+    for name, value in early[0]._asdict().items():
+        np.testing.assert_array_equal(np.asarray(value), np.asarray(getattr(scan[0], name)), err_msg=name)
+    status = np.asarray(early[0].status)
+    assert status[5] == metrics.NUMERICAL_FAILURE and np.asarray(early[0].steps_run)[5] == 1
+    # ended runs stopped counting at their end (the last arrival); those still running ran all 139
+    assert {metrics.SUCCESS, metrics.DEADLOCK} <= set(status.tolist()), status
+    steps_run = np.asarray(early[0].steps_run)
+    last_arrival = np.asarray(early[0].arrival_step).max(axis=1)
+    success = status == metrics.SUCCESS
+    assert np.all(steps_run[status == metrics.DEADLOCK] == 139)
+    assert np.all(steps_run[success] == last_arrival[success] + 1) and np.any(steps_run[success] < 139)
+
+
 def test_dynamic_key_sweep_traces_once_and_static_groups_once_each(tmp_path):
     from lpjax.sweep import execute, expand_overrides
 

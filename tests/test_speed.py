@@ -144,18 +144,20 @@ EQUALITY_SCRIPT = textwrap.dedent("""
 
     report = {}
     for name, overrides, runs in json.loads(sys.argv[1]):
-        direct = rows(overrides + ["sim.nearest=direct"], runs, 1)
+        # the straightforward program: the whole cloud searched, every run stepped sim.steps times
+        direct = rows(overrides + ["sim.nearest=direct", "sim.early_exit=false"], runs, 1)
         fast = rows(overrides + ["sim.nearest=matmul"], runs, 1)
         sharded = rows(overrides + ["sim.nearest=matmul"], runs, 2)
         pd.testing.assert_frame_equal(direct, fast, check_exact=True)
         pd.testing.assert_frame_equal(fast, sharded, check_exact=True)
-        report[name] = direct.status.value_counts().to_dict()
+        report[name] = {"statuses": direct.status.value_counts().to_dict(), "max_steps_run": int(direct.steps_run.max())}
     print(json.dumps(report))
 """)
 
 
 def test_rollout_rows_equal_direct_search_and_any_device_count():
-    """Per-run rows of the pruned search equal the straightforward one's, bit for bit, and a chunk
+    """Per-run rows of the pruned search stopped at the batch's end (``sim.early_exit``) equal the
+    straightforward program's (the whole cloud searched, ``sim.steps`` steps), bit for bit, and a chunk
     split over 2 CPU devices equals one device (a fresh process: the device count is fixed when
     JAX starts). FMA contraction is switched off here (``xla_cpu_max_isa=AVX``): with it on, XLA
     contracts a * b + c differently depending on what it fuses, so two programs that compute the
@@ -168,7 +170,9 @@ def test_rollout_rows_equal_direct_search_and_any_device_count():
                             text=True, env=env, timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     counts = json.loads(result.stdout.strip().splitlines()[-1])
-    assert sum(counts["doorway"].values()) == 21 and sum(counts["forest"].values()) == 8
+    assert sum(counts["doorway"]["statuses"].values()) == 21 and sum(counts["forest"]["statuses"].values()) == 8
+    # every doorway run ended before step 160, so the early-exit loop stopped before the scan did
+    assert counts["doorway"]["statuses"] == {"collision": 21} and counts["doorway"]["max_steps_run"] < 160
 
 
 def test_bench_prints_a_table_and_json_and_fills_the_compile_cache(tmp_path):
