@@ -89,18 +89,23 @@ def iterate_chunks(
         inputs = None if run_inputs is None else run_inputs(seeds[index], noises[index], nominal[index])
         host = (seeds[index], noises[index], nominal[index], jax.tree.map(lambda x: np.asarray(x)[index], params),
                 inputs)
-        def dispatch(i):
-            device = targets[i]
-            part = jax.device_put(jax.tree.map(lambda x: x[i * share:(i + 1) * share], host), device)
+        parts = []
+        for i, device in enumerate(targets):
             if device not in placed_scenario:
                 placed_scenario[device] = jax.device_put(scenario, device)
-            return simulate_chunk(part[0], part[1], part[2], placed_scenario[device], part[3], config, part[4])
+            part = jax.device_put(jax.tree.map(lambda x: x[i * share:(i + 1) * share], host), device)
+            parts.append((part[0], part[1], part[2], placed_scenario[device], part[3], config, part[4]))
+
+        def dispatch(i):
+            return simulate_chunk(*parts[i])
 
         # every device's share is dispatched before any is waited for, so they run at the same time;
         # from threads, so that the first chunk's per-device compilations overlap too
         if width == 1:
             pending = [dispatch(0)]
         else:
+            if start == 0:  # trace once here (the threads would each trace, one at a time): they only compile
+                simulate_chunk.trace(*parts[0])
             with concurrent.futures.ThreadPoolExecutor(width) as pool:
                 pending = list(pool.map(dispatch, range(width)))
         out = jax.tree.map(lambda *x: np.concatenate([np.asarray(v) for v in x]), *pending)

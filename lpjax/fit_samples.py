@@ -252,9 +252,8 @@ def _rule(axis_size, in_batched, *args):
 
     fast, complete = pruned(None, STATIC_BLOCKS, SPHERE_BLOCKS)
     hard = ~complete
-    # the second pass gathers whole spheres: as many as the fewest masked in any query allow
-    # (one sphere per query is the robot itself, masked, in lpjax.rollout's clouds)
-    whole_groups = max(1, centers.shape[1] - 1)
+    # the second pass gathers every sphere (lpjax.rollout passes only the other robots' spheres)
+    whole_groups = centers.shape[1]
 
     def redo(size):
         def branch():

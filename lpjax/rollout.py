@@ -236,6 +236,18 @@ def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Sc
     )
 
 
+def other_robots(robot: Array, positions: Array, present: Array) -> tuple[Array, Array]:
+    """Where the robots other than ``robot`` are (k - 1, 3) and whether each is present (k - 1,), in
+    index order: the spheres robot ``robot`` perceives, without its own (always masked) one, so the
+    searches screen one sphere fewer. (k = 1: the robot's own sphere, masked, keeps shapes non-empty.)"""
+    num_robots = positions.shape[0]
+    if num_robots == 1:
+        return positions, jnp.zeros((1,), bool)
+    index = jnp.arange(num_robots - 1)
+    index = index + (index >= robot)
+    return positions[index], present[index]
+
+
 def perceived_nearest(robot: Array, query: Array, positions: Array, present: Array, scenario: Scenario,
                       robot_radius: Array, search: str = "matmul") -> tuple[Array, Array, Array]:
     """Nearest point (3,) of robot ``robot``'s :func:`perceived_cloud`, its squared distance, and the
@@ -252,8 +264,9 @@ def perceived_nearest(robot: Array, query: Array, positions: Array, present: Arr
             scenario.static_sphere_radius, scenario.robot_sphere_unit, search)
     else:
         static = nearest_lib.nearest_in_cloud(query, scenario.static_cloud.points, scenario.static_cloud.mask, search)
-    others = present & (jnp.arange(positions.shape[0]) != robot)
-    robots = nearest_lib.nearest_on_spheres(query, scenario.robot_sphere_unit, positions, robot_radius, others, search)
+    other_positions, others = other_robots(robot, positions, present)
+    robots = nearest_lib.nearest_on_spheres(query, scenario.robot_sphere_unit, other_positions, robot_radius, others,
+                                            search)
     # the cloud lists the static points first: a tie goes to the static point
     use_robot = robots.squared_distance < static.squared_distance
     point = jnp.where(use_robot, robots.point, static.point)
@@ -313,9 +326,9 @@ def robot_command(
     else:  # the same samples, from the shared tables, pruned around the nearest point (lpjax.fit_samples)
         point, nearest_d2, static_d2 = perceived_nearest(robot, state.position, view_positions, present, scenario,
                                                          params.robot_radius, config.nearest)
-        others = present & (jnp.arange(view_positions.shape[0]) != robot)
+        other_positions, others = other_robots(robot, view_positions, present)
         minima = fit_lib.fit_minima(state.position, point, scenario.static_cloud.points, scenario.static_cloud.mask,
-                                    scenario.robot_sphere_unit, view_positions, params.robot_radius, others)
+                                    scenario.robot_sphere_unit, other_positions, params.robot_radius, others)
         barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, params.delta, minima - params.delta**2)
         static_clearance = jnp.sqrt(static_d2)
 
