@@ -13,7 +13,9 @@ included), compile_s (wall time spent tracing, lowering and compiling, from JAX'
 small on a persistent-cache hit), run_s, runs_per_s, mean_steps_run (control steps a run was
 simulated for: with ``sim.early_exit`` a batch stops when all its runs have ended, so this can be
 below ``steps``), robot_steps_per_s (simulated robot-steps: runs x mean_steps_run x robots, per
-second of wall time), peak_rss_mb (the process's peak
+second of wall time), lockstep_robot_steps_per_s (the robot-steps the devices computed: a batch
+steps all its runs, ended ones masked, until its last run ends -- or ``steps`` times without
+early exit), peak_rss_mb (the process's peak
 resident memory), statuses, device, device_kind, num_devices, jax_version, jaxlib_version,
 compile_cache, cpu_s (user + system CPU time of the process: on a shared machine a steadier
 measure of the work than wall time).
@@ -96,6 +98,8 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     width = len(shard_devices(devices))
     counts = np.zeros(len(STATUS_NAMES), np.int64)  # only these are kept per chunk: memory does not grow with runs
     steps_run = 0
+    lockstep_steps = 0  # what the devices computed: each share's loop runs as long as its longest run
+    share = -(-min(int(cfg.mc.chunk), runs) // width)
     compile_before = len(_compile_intervals)
     cpu_before = _cpu_seconds()
     started = time.perf_counter()
@@ -103,6 +107,9 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
                                                       int(cfg.mc.chunk), devices=devices):
         counts += np.bincount(metrics.status, minlength=len(STATUS_NAMES))
         steps_run += int(np.sum(metrics.steps_run))
+        for first in range(0, len(metrics.steps_run), share):
+            part = metrics.steps_run[first:first + share]
+            lockstep_steps += len(part) * (int(np.max(part)) if config.early_exit else config.steps)
     wall = time.perf_counter() - started
     cpu = _cpu_seconds() - cpu_before
     compile_s = _covered_seconds(_compile_intervals[compile_before:])
@@ -126,6 +133,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "cpu_s": round(cpu, 3),
         "runs_per_s": round(runs / wall, 2),
         "robot_steps_per_s": round(robot_steps / wall, 1),
+        "lockstep_robot_steps_per_s": round(lockstep_steps * config.num_robots / wall, 1),
         "peak_rss_mb": round(peak_rss_mb(), 1),
         "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, counts) if c},
         "device": str(device),

@@ -53,6 +53,25 @@ def test_pruned_cloud_search_equals_direct_and_uses_the_screen(dtype):
                 nearest.nearest_in_cloud(queries[3], points, mask, "direct"))
 
 
+@pytest.mark.parametrize("count", [8, 16, 32])
+def test_first_blocks_by_top_k_equal_the_passes(count):
+    """The blocks the pruned searches gather: one top_k gives the passes' blocks, order and filling
+    (rows with none, fewer than ``count``, exactly ``count`` and more near blocks)."""
+    rng = np.random.default_rng(count)
+    rows = [rng.uniform(size=1027) < p for p in (0.0, 0.002, 0.01, 0.05, 0.5)]
+    exact = np.zeros(1027, bool)
+    exact[rng.choice(1027, count, replace=False)] = True
+    near = jnp.asarray(np.stack(rows + [exact, np.ones(1027, bool)]))
+    fast = jax.jit(lambda x: nearest.first_blocks(x, count))(near)
+    slow = jax.jit(lambda x: nearest._first_blocks_passes(x, count))(near)
+    np.testing.assert_array_equal(np.asarray(fast), np.asarray(slow))
+    assert np.asarray(fast)[0].tolist() == [0] * count  # none near: block 0
+    np.testing.assert_array_equal(np.asarray(fast)[5], np.flatnonzero(exact))
+    small = jnp.asarray(rng.uniform(size=(4, 12)) < 0.3)  # fewer blocks than count
+    np.testing.assert_array_equal(np.asarray(nearest.first_blocks(small, count)),
+                                  np.asarray(nearest._first_blocks_passes(small, count)))
+
+
 def test_pruned_search_falls_back_where_the_screen_cannot_decide():
     """A query at a sphere's centre is equidistant from all its points: the batch falls back to the
     straightforward search (and gets its lowest-index tie). Masked, empty and non-finite too."""
