@@ -26,10 +26,12 @@ each query only blocks of cloud slots that may hold such a point are kept:
    <= the anchor's own value (plus the anchor's rounding), which makes it exact whatever the anchor.
 
 A query is *complete* when neither part kept more blocks than it may gather, the check holds and the
-inputs are finite. Incomplete queries (typically a query inside another robot's sphere, where
-much of that sphere can be nearest to some offset) are redone, as a compacted sub-batch of
-:data:`SUBSET_FRACTIONS` of the batch, with every sphere block gathered; if any is still incomplete,
-the whole batch takes the straightforward evaluation (``lax.cond``), so the result never differs.
+inputs are finite. Incomplete queries (a robot that reached into a wall, or close to another
+robot's sphere) are redone as a compacted sub-batch (the smallest of :data:`SUBSET_FRACTIONS` of
+the batch that holds them) with twice the blocks; those still incomplete (typically a query inside
+another robot's sphere, where much of that sphere can be nearest to some offset) once more with
+every sphere block gathered; if any is still incomplete, the whole batch takes the straightforward
+evaluation (``lax.cond``), so the result never differs.
 As in :mod:`lpjax.nearest`, under a second, outer ``vmap`` the conditions become selects.
 """
 
@@ -57,9 +59,11 @@ BLOCK = 8
 #: Blocks a query may keep (static table, spheres) on the first pass, and (static) on the second,
 #: which keeps every sphere block.
 STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
-SECOND_STATIC_BLOCKS = 32
-#: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in.
-SUBSET_FRACTIONS = (1 / 2, 1.0)
+SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS = 32, 32
+#: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in:
+#: with more blocks, then (still incomplete) with every sphere whole.
+SUBSET_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
+WHOLE_SPHERE_FRACTIONS = (1 / 8, 1 / 2, 1.0)
 #: Queries evaluated at a time (bounds the intermediates' memory).
 ROWS_PER_SLICE = 64
 #: Rounding margin of the block test, in units of eps times the squared scale.
@@ -214,8 +218,25 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
     return minima, complete
 
 
-def _subset_sizes(count: int) -> list[int]:
-    return sorted({max(1, min(count, int(np.ceil(f * count)))) for f in SUBSET_FRACTIONS})
+def _subset_sizes(count: int, fractions) -> list[int]:
+    return sorted({max(1, min(count, int(np.ceil(f * count)))) for f in fractions})
+
+
+def _redo(pruned, values, complete, static_blocks: int, sphere_blocks: int, whole_groups: int, sizes: list[int]):
+    """Redo the incomplete rows of ``values`` (C, 216) with ``pruned(rows, ...)`` as one compacted
+    sub-batch of the smallest of ``sizes`` that holds them all (none: nothing is done); returns the
+    values and which rows are complete now."""
+    hard = ~complete
+
+    def redo(size):
+        def branch():
+            rows = jnp.nonzero(hard, size=size, fill_value=0)[0]  # filler rows redo row 0: the same values
+            again, ok = pruned(rows, static_blocks, sphere_blocks, whole_groups)
+            return values.at[rows].set(again), complete.at[rows].set(ok)
+        return branch
+
+    level = jnp.sum(jnp.sum(hard) > jnp.asarray([0] + sizes[:-1]))
+    return jax.lax.switch(level, [lambda: (values, complete)] + [redo(size) for size in sizes])
 
 
 @jax.custom_batching.custom_vmap
@@ -250,23 +271,17 @@ def _rule(axis_size, in_batched, *args):
         minima, complete = jax.lax.map(one, sliced)
         return minima.reshape(size, -1), complete.reshape(size)
 
-    fast, complete = pruned(None, STATIC_BLOCKS, SPHERE_BLOCKS)
-    hard = ~complete
-    # the second pass gathers every sphere (lpjax.rollout passes only the other robots' spheres)
-    whole_groups = centers.shape[1]
-
-    def redo(size):
-        def branch():
-            rows = jnp.nonzero(hard, size=size, fill_value=0)[0]  # filler rows redo row 0: the same values
-            again, ok = pruned(rows, SECOND_STATIC_BLOCKS, 0, whole_groups)
-            return fast.at[rows].set(again), jnp.all(ok)
-        return branch
-
-    sizes = _subset_sizes(axis_size)
-    level = jnp.sum(jnp.sum(hard) > jnp.asarray([0] + sizes[:-1]))
-    out, ok = jax.lax.switch(level, [lambda: (fast, jnp.asarray(True))] + [redo(s) for s in sizes])
+    values, complete = pruned(None, STATIC_BLOCKS, SPHERE_BLOCKS)
+    # the undecided queries again, compacted, with more blocks; then with every sphere whole
+    # (lpjax.rollout passes only the other robots' spheres). A later pass gathers a superset of
+    # an earlier one's candidates, so a query decided before is decided again, with the same values
+    for static_blocks, sphere_blocks, whole_groups, fractions in (
+            (SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SUBSET_FRACTIONS),
+            (SECOND_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_SPHERE_FRACTIONS)):
+        values, complete = _redo(pruned, values, complete, static_blocks, sphere_blocks, whole_groups,
+                                 _subset_sizes(axis_size, fractions))
     # the straightforward evaluation a few queries at a time (its (216, N) distances are large)
-    return jax.lax.cond(ok, lambda: out, lambda: jax.lax.map(lambda a: _direct(*a), tuple(batched),
+    return jax.lax.cond(jnp.all(complete), lambda: values, lambda: jax.lax.map(lambda a: _direct(*a), tuple(batched),
                                                              batch_size=ROWS_PER_SLICE // 8)), True
 
 

@@ -1,6 +1,6 @@
 """The pruned quadratic-fit samples (lpjax.fit_samples, ``sim.nearest=matmul``) equal the
 straightforward 216 x cloud evaluation bit for bit: on random queries near the doorway and
-intersection clouds (first pass, second pass, batch fallback), under vmap and jit, and in
+intersection clouds (first pass, second pass, whole spheres, batch fallback), under vmap and jit, and in
 ``fidelity=reference`` rollouts. Run in a fresh process with FMA contraction off
 (``xla_cpu_max_isa=AVX``), as tests/test_speed.py explains: with it on, XLA may contract
 (x^2 + y^2) + z^2 or c + r u into FMAs in one program and not in the other."""
@@ -63,6 +63,9 @@ SAMPLES_SCRIPT = textwrap.dedent("""
                                                 scenario.robot_sphere_unit, views, radius, others,
                                                 fit_samples.STATIC_BLOCKS, fit_samples.SPHERE_BLOCKS)
         complete = np.asarray(complete)
+        _, second = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
+                                              scenario.robot_sphere_unit, views, radius, others,
+                                              fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS)
         no_shift = jnp.zeros((count, 3), jnp.float32)
         # a mixed batch (second pass for the undecided), an all-decided one (first pass only), and one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
@@ -75,7 +78,8 @@ SAMPLES_SCRIPT = textwrap.dedent("""
         one = fit_samples.fit_minima(query[0], anchors[0], scenario.static_cloud.points, scenario.static_cloud.mask,
                                      scenario.robot_sphere_unit, views[0], radius[0], others[0])
         np.testing.assert_array_equal(np.asarray(one - 0.1 ** 2), np.asarray(full_batch(*args)[2][0]))
-        report[name] = {"first_pass_complete": int(complete.sum()), "queries": count}
+        report[name] = {"first_pass_complete": int(complete.sum()), "second_pass_complete": int(np.sum(second)),
+                        "queries": count}
     print(json.dumps(report))
 """)
 
@@ -86,8 +90,9 @@ def check_samples(count, scenarios):
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads(result.stdout.strip().splitlines()[-1])
     for name, row in report.items():
-        # both passes were exercised: some queries decided on the first pass, some not
-        assert 0 < row["first_pass_complete"] < row["queries"], (name, row)
+        # every pass was exercised: some queries decided on the first pass, some on the second (more
+        # blocks), the others only with whole spheres
+        assert 0 < row["first_pass_complete"] < row["second_pass_complete"] < row["queries"], (name, row)
 
 
 def test_pruned_fit_samples_equal_the_full_evaluation():
