@@ -64,8 +64,11 @@ SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS = 32, 32
 #: with more blocks, then (still incomplete) with every sphere whole.
 SUBSET_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
 WHOLE_SPHERE_FRACTIONS = (1 / 8, 1 / 2, 1.0)
-#: Queries evaluated at a time (bounds the intermediates' memory).
-ROWS_PER_SLICE = 64
+#: Queries evaluated at a time (bounds the intermediates' memory; with both cores busy 16 measured
+#: fastest here: 2,048 doorway-reference runs, 54 s against 58 s for 8 or 32 and 65 s for 64).
+ROWS_PER_SLICE = 16
+#: Queries the straightforward fallback evaluates at a time (its (216, N) distances are large).
+DIRECT_ROWS = 8
 #: Rounding margin of the block test, in units of eps times the squared scale.
 MARGIN_EPS = 32.0
 
@@ -282,7 +285,7 @@ def _rule(axis_size, in_batched, *args):
                                  _subset_sizes(axis_size, fractions))
     # the straightforward evaluation a few queries at a time (its (216, N) distances are large)
     return jax.lax.cond(jnp.all(complete), lambda: values, lambda: jax.lax.map(lambda a: _direct(*a), tuple(batched),
-                                                             batch_size=ROWS_PER_SLICE // 8)), True
+                                                             batch_size=DIRECT_ROWS)), True
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,
