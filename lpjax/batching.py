@@ -55,6 +55,13 @@ def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams
 InputsFn = Callable[[np.ndarray, np.ndarray, np.ndarray], RunInputs]
 
 
+def device_shares(chunk: int, total: int, width: int) -> tuple[int, int]:
+    """The compiled batch size for ``chunk`` requested runs of ``total`` over ``width`` devices
+    (rounded up so that every device gets the same number of runs), and each device's share."""
+    share = -(-max(1, min(chunk, total)) // width)
+    return share * width, share
+
+
 def iterate_chunks(
     seeds: np.ndarray,
     noises: np.ndarray,
@@ -78,9 +85,7 @@ def iterate_chunks(
     total = len(seeds)
     targets = shard_devices(devices)
     width = len(targets)
-    chunk = max(1, min(chunk, total))
-    chunk = -(-chunk // width) * width  # every device gets the same number of runs
-    share = chunk // width
+    chunk, share = device_shares(chunk, total, width)
     step = min(chunk, total)
     placed_scenario = {}
     for start in range(0, total, step):

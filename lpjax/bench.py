@@ -99,7 +99,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     counts = np.zeros(len(STATUS_NAMES), np.int64)  # only these are kept per chunk: memory does not grow with runs
     steps_run = 0
     lockstep_steps = 0  # what the devices computed: each share's loop runs as long as its longest run
-    share = -(-min(int(cfg.mc.chunk), runs) // width)
+    chunk_size, share = batching.device_shares(int(cfg.mc.chunk), runs, width)
     compile_before = len(_compile_intervals)
     cpu_before = _cpu_seconds()
     started = time.perf_counter()
@@ -124,7 +124,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "early_exit": config.early_exit,
         "substeps": config.substeps,
         "robots": config.num_robots,
-        "chunk": -(-min(int(cfg.mc.chunk), runs) // width) * width,
+        "chunk": chunk_size,
         "devices": width,
         "nearest": config.nearest,
         "wall_s": round(wall, 3),

@@ -56,8 +56,8 @@ SEARCHES = nearest_lib.SEARCHES
 
 #: Slots per block of the spatially ordered tables.
 BLOCK = 8
-#: Blocks a query may keep (static table, spheres) on the first pass, and (static) on the second,
-#: which keeps every sphere block.
+#: Blocks a query may keep (static table, spheres) on the first pass and on the second; the third
+#: keeps the second's static blocks and every sphere block.
 STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
 SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS = 32, 32
 #: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in:
