@@ -283,9 +283,18 @@ def _rule(axis_size, in_batched, *args):
             (SECOND_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_SPHERE_FRACTIONS)):
         values, complete = _redo(pruned, values, complete, static_blocks, sphere_blocks, whole_groups,
                                  _subset_sizes(axis_size, fractions))
-    # the straightforward evaluation a few queries at a time (its (216, N) distances are large)
-    return jax.lax.cond(jnp.all(complete), lambda: values, lambda: jax.lax.map(lambda a: _direct(*a), tuple(batched),
-                                                             batch_size=DIRECT_ROWS)), True
+    # the straightforward evaluation a few queries at a time (its (216, N) distances are large). Only
+    # the per-query operands are mapped over: the shared tables broadcast to the batch would be
+    # materialized as the cond's operands on every call, taken or not (about 25 MB for 256 queries)
+    shared = args[2:5]
+
+    def fallback():
+        def one(row):
+            q, a, c, r, m = row
+            return _direct(q, a, *shared, c, r, m)
+        return jax.lax.map(one, (query, anchor, centers, radius, sphere_mask), batch_size=DIRECT_ROWS)
+
+    return jax.lax.cond(jnp.all(complete), lambda: values, fallback), True
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,
