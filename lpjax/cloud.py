@@ -42,6 +42,21 @@ def unit_sphere_grid(grid_size: int) -> np.ndarray:
     return np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)], axis=1)
 
 
+def unit_sphere_grid_cover_cos(grid_size: int) -> float:
+    """A lower bound of cos(angle) between any unit direction and the direction of the nearest
+    point of :func:`unit_sphere_grid` (its float32 rounding included).
+
+    Any direction (theta, phi), theta in [0, pi], lies within D/2 = pi/G of a grid theta (the grid
+    covers [0, 2 pi): theta > pi is the double cover (2 pi - theta, phi + pi)) and within D/2 of a
+    grid phi. By the spherical law of cosines, 1 - cos(angle) = (1 - cos dtheta) +
+    sin(theta) sin(theta_a) (1 - cos dphi) <= 2 (1 - cos(D/2)), i.e. cos(angle) >= 2 cos(pi/G) - 1
+    (about 0.12 rad for G = 37). The margin covers the float32 pattern's direction (< 1e-6 rad).
+    """
+    if grid_size < 2:
+        raise ValueError(f"grid_size: {grid_size} is not >= 2")
+    return float(2.0 * np.cos(np.pi / grid_size) - 1.0 - 1e-5)
+
+
 def sphere_surface_points(centers: Array, radii: Array, grid_size: int) -> Array:
     """Sampled surfaces of spheres: centers (S, 3), radii (S,) -> points (S * grid_size**2, 3)."""
     centers = jnp.asarray(centers)

@@ -60,10 +60,14 @@ BLOCK = 8
 #: keeps the second's static blocks and every sphere block.
 STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
 SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS = 32, 32
-#: Sizes (fractions of the batch) of the compacted sub-batches incomplete queries are redone in:
-#: with more blocks, then (still incomplete) with every sphere whole.
-SUBSET_FRACTIONS = (1 / 16, 1 / 8, 1 / 4, 1 / 2, 1.0)
-WHOLE_SPHERE_FRACTIONS = (1 / 8, 1 / 2, 1.0)
+#: Slots the first pass evaluates at the 216 offsets, of those its blocks gathered (tested one by one).
+FIRST_POINTS = 48
+#: Static blocks gathered with whole spheres (a query deep in another robot's sphere is seldom
+#: near a wall too); those that need more get them in one more pass.
+WHOLE_STATIC_BLOCKS = 8
+#: Static spheres screened per query (when the static points are spheres on the shared pattern)
+#: on the first pass and on the later ones.
+STATIC_SPHERES, SECOND_STATIC_SPHERES = 2, 3
 #: Queries evaluated at a time (bounds the intermediates' memory; with both cores busy 16 measured
 #: fastest here: 2,048 doorway-reference runs, 54 s against 58 s for 8 or 32 and 65 s for 64).
 ROWS_PER_SLICE = 16
@@ -131,15 +135,66 @@ def _ordered(points: Array, mask: Array | None = None) -> tuple[Array, Array]:
     return points[order], mask[order]
 
 
+def _ordered_pattern(pattern: Array) -> tuple[Array, Array]:
+    """The sphere pattern (M, 3) in :func:`spatial_order`, and that order (M,)."""
+    order = spatial_order(pattern, jnp.ones(pattern.shape[:1], bool))
+    return pattern[order], order
+
+
 def _norm(x: Array) -> Array:
     return jnp.sqrt(sum_of_squares(x))
 
 
+#: Slack of the cap test in cosine units: covers |u| != 1, the normalisations and the float
+#: arithmetic of the bound itself (each below 1e-6), so only the geometry decides.
+CAP_SLACK = 1e-4
+
+
+def _cap_cos(query, rho, base, scale, pattern, cover_cos):
+    """cos of the cap half-angle (C, S) around the direction q - c of each sphere c + r u (u the
+    shared ``pattern``) that holds, for every X with |X - q| <= rho, each point of that sphere
+    nearest to X in the straightforward arithmetic (-1: no cap, the whole sphere).
+
+    Why: let i be the pattern point nearest in direction to W = X - c, so w . u_i >= cover_cos |u_i|
+    (w = W / |W|). The straightforward value v_j = fl|fl(c + r u_j) - X|^2 is within E of
+    f_j = |W|^2 + r^2 |u_j|^2 - 2 r W . u_j, so a minimiser j* has f_j* <= f_i + 2 E, i.e.
+    w . u_j* >= w . u_i - (2 E + r^2 (max|u|^2 - min|u|^2)) / (2 r |W|): u_j* lies within
+    beta of w, and w within asin(rho / |q - c|) of the direction of q - c.
+    E = 8 eps D^2 + 2 dp D + dp^2 bounds the rounding of v (8 eps |p - X|^2) and of the point itself
+    (|fl(c + r u) - (c + r u)| <= dp = 4 eps (|c| + r)), with D >= |p - X|.
+    """
+    dtype = query.dtype
+    eps = jnp.finfo(dtype).eps
+    offset = query[:, None, :] - base  # (C, S, 3): q - c
+    distance = _norm(offset)
+    r = jnp.abs(scale)[:, None]
+    length = _norm(pattern)
+    unit_error = jnp.max(jnp.abs(length - 1.0))
+    length_spread = jnp.max(length * length) - jnp.min(length * length)
+    point_error = 4 * eps * (_norm(base) + r)
+    reach = distance + rho[:, None] + (1 + unit_error) * r + point_error  # >= |p - X|
+    value_error = 8 * eps * reach * reach + 2 * point_error * reach + point_error * point_error
+    nearest_x = distance - rho[:, None]  # <= |X - c|
+    usable = (nearest_x > 0) & (r > 0) & jnp.isfinite(distance) & (cover_cos > 0)
+    slack = (2 * value_error + r * r * length_spread) / (2 * r * jnp.where(usable, nearest_x, 1.0))
+    bound = (1 - unit_error) * cover_cos - slack  # <= w . u_j*
+    cos_beta = jnp.clip(jnp.where(bound >= 0, bound / (1 + unit_error), bound / (1 - unit_error)), -1.0, 1.0)
+    spread = jnp.arcsin(jnp.clip(rho[:, None] / jnp.where(usable, distance, 1.0), 0.0, 1.0))
+    half_angle = jnp.arccos(cos_beta) + spread
+    return jnp.where(usable & (half_angle < jnp.pi), jnp.cos(half_angle), -1.0)
+
+
 def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, affine: bool, capacity: int,
-                 whole_groups: int = 0):
-    """One part of the cloud (``table`` in :func:`spatial_order`): the candidate points (C, K, 3) (non-candidates' slots at +inf) and
-    whether each query kept no more blocks than it gathered (C,). ``whole_groups`` > 0: gather every
-    block of the first ``whole_groups`` unmasked groups instead (no test)."""
+                 whole_groups: int = 0, cover_cos=None, stored=None):
+    """One part of the cloud (``table`` in :func:`spatial_order`): the candidate points (C, K, 3)
+    (non-candidates' slots at +inf), whether each query kept no more blocks than it gathered (C,),
+    and how many blocks it kept (C,). ``whole_groups`` > 0: gather every block of the first
+    ``whole_groups`` unmasked groups instead (no test). ``cover_cos`` (affine only): the pattern's
+    :func:`lpjax.cloud.unit_sphere_grid_cover_cos`; a block must then also meet the cap test.
+    ``stored`` (affine only): (points (S M, 3), order (M,), spheres (C, G)): the groups are the
+    stored spheres ``spheres`` of a sphere-major table of fl(c + r unit[order^-1]) (``table`` =
+    the pattern in :func:`spatial_order`, ``order`` that permutation); the candidates are then
+    gathered from the stored points, as the straightforward evaluation reads them."""
     dtype = query.dtype
     eps = jnp.finfo(dtype).eps
     count = query.shape[0]
@@ -148,9 +203,19 @@ def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, 
     if whole_groups:
         groups = nearest_lib.first_blocks(group_mask, whole_groups)  # (C, G')
         chosen = (groups[:, :, None] * blocks_per_group + jnp.arange(blocks_per_group)).reshape(count, -1)
+        kept_count = jnp.sum(group_mask, axis=-1) * blocks_per_group
         fits = jnp.sum(group_mask, axis=-1) <= whole_groups
     else:
         centre, radius = _block_balls(screened.table, screened.slot_ok, BLOCK)
+        outside_cap = False
+        if affine and cover_cos is not None:
+            # a block can hold a point within the cap only if m . w + R >= cos(half-angle), m and R
+            # its ball (pattern units), w the unit direction of q - c
+            cap = _cap_cos(query, rho, base, scale, table, cover_cos)  # (C, S)
+            offset = query[:, None, :] - base
+            direction = offset / jnp.maximum(_norm(offset), jnp.finfo(dtype).tiny)[..., None]
+            reach_cos = jnp.einsum("csk,bk->csb", direction, centre) + radius  # (C, S, blocks_per_group)
+            outside_cap = (reach_cos + CAP_SLACK < cap[..., None] - CAP_SLACK).reshape(count, -1)
         if affine:  # the pattern's balls, placed on each sphere (a rounding margin for fl(c + r u))
             reach = jnp.max(_norm(centre) + radius)
             centre = (base[:, :, None, :] + scale[:, None, None, None] * centre).reshape(count, -1, 3)
@@ -167,14 +232,65 @@ def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, 
         size = _norm(query) + _norm(anchor) + reach + rho
         margin = MARGIN_EPS * eps * size * size
         dropped = lower_sq > (anchor_sq + margin)[:, None] + 2.0 * rho[:, None] * anchor_reach
-        kept = ~dropped
+        kept = ~(dropped | outside_cap)
         total = kept.shape[1]
         chosen = (jnp.broadcast_to(jnp.arange(total), kept.shape) if capacity >= total
                   else nearest_lib.first_blocks(kept, capacity))
-        fits = jnp.sum(kept, axis=-1) <= min(capacity, total)
-    points, valid, _, real = nearest_lib.block_points(screened, chosen, base, scale, group_mask, affine)
+        kept_count = jnp.sum(kept, axis=-1)
+        fits = kept_count <= min(capacity, total)
+    points, valid, flat_index, real = nearest_lib.block_points(screened, chosen, base, scale, group_mask, affine)
+    if stored is not None:
+        stored_points, order, spheres = stored
+        slots = screened.slots
+        group = jnp.minimum(flat_index // slots, spheres.shape[1] - 1)  # (padding slots are not real)
+        slot = order[jnp.where(real, flat_index % slots, 0)]
+        sphere = jnp.take_along_axis(spheres, group.reshape(count, -1), axis=1).reshape(group.shape)
+        points = stored_points[sphere * slots + slot]
     points = jnp.where((valid & real)[..., None], points, jnp.inf)
-    return points.reshape(count, -1, 3), fits
+    return points.reshape(count, -1, 3), fits, kept_count
+
+
+def _point_candidates(query, anchor, rho, points, capacity: int):
+    """The block test slot by slot: of the gathered slots (C, K, 3) (+inf: none), the first
+    ``capacity`` (C, capacity, 3) that may be nearest to some X with |X - q| <= rho
+    (|q - p|^2 - |q - a|^2 <= 2 rho |p - a| + the rounding margin), and whether there were no more (C,)."""
+    eps = jnp.finfo(query.dtype).eps
+    finite = jnp.all(jnp.isfinite(points), axis=-1)
+    safe = jnp.where(finite[..., None], points, 0.0)
+    to_query = sum_of_squares(safe - query[:, None, :])
+    to_anchor = _norm(safe - anchor[:, None, :])
+    size = (_norm(query) + _norm(anchor) + rho)[:, None] + _norm(safe)
+    margin = MARGIN_EPS * eps * size * size
+    candidate = finite & (to_query - sum_of_squares(query - anchor)[:, None]
+                          <= margin + 2.0 * rho[:, None] * to_anchor * (1 + 8 * eps))
+    chosen = nearest_lib.first_blocks(candidate, capacity)  # (C, capacity), the last repeated
+    picked = jnp.take_along_axis(points, chosen[..., None], axis=1)
+    any_candidate = jnp.any(candidate, axis=-1)
+    picked = jnp.where(any_candidate[:, None, None], picked, jnp.inf)
+    return picked, jnp.sum(candidate, axis=-1) <= capacity
+
+
+def _static_spheres(query, anchor, rho, centers, radius, spheres: int):
+    """The ``spheres`` static spheres (C, spheres) with the smallest lower bound of |q - p| (index
+    order), and whether every other one provably holds no candidate (C,): for each of its points,
+    |q - p|^2 - |q - a|^2 > 2 rho' |p - a| (the block test, with |q - p| >= ||q - c| - r| and
+    |p - a| <= |a - c| + r, less the stored points' rounding)."""
+    dtype = query.dtype
+    eps = jnp.finfo(dtype).eps
+    point_error = 4 * eps * (_norm(centers) + jnp.abs(radius))  # (S,)
+    distance = _norm(query[:, None, :] - centers[None])  # (C, S)
+    lower = jnp.maximum(jnp.abs(distance - jnp.abs(radius)) - point_error, 0.0)
+    upper = _norm(anchor[:, None, :] - centers[None]) + jnp.abs(radius) + point_error
+    anchor_sq = sum_of_squares(query - anchor)
+    size = _norm(query) + _norm(anchor) + jnp.max(_norm(centers)) + jnp.abs(radius) + rho
+    margin = MARGIN_EPS * eps * size * size
+    irrelevant = lower * lower > (anchor_sq + margin)[:, None] + 2.0 * rho[:, None] * upper
+    take = min(spheres, centers.shape[0])
+    _, chosen = jax.lax.top_k(-lower, take)
+    chosen = jnp.sort(chosen, axis=1)
+    is_chosen = jnp.zeros(lower.shape, bool).at[jnp.arange(lower.shape[0])[:, None], chosen].set(True)
+    fits = jnp.all(irrelevant | is_chosen | ~jnp.isfinite(distance), axis=1) & jnp.all(jnp.isfinite(distance), axis=1)
+    return chosen, fits
 
 
 def _offset_minima(query: Array, points: Array) -> Array:
@@ -189,27 +305,63 @@ def _offset_minima(query: Array, points: Array) -> Array:
     return jnp.min(total, axis=-1).reshape(query.shape[0], -1)
 
 
+#: Number of fitting offsets.
+FIT_OFFSETS = len(fit_offsets())
+#: Queries whose cap (:func:`_cap_cos`) around some other robot's sphere is wider than this cosine
+#: (about 60 degrees: a quarter of the sphere, more blocks than the second pass gathers) skip to
+#: the whole spheres.
+DEEP_CAP_COS = 0.5
+
+
+def _rho(query: Array) -> Array:
+    """rho' (C,) [m]: a bound of |fl(q + o) - q| over the fitting offsets."""
+    dtype = query.dtype
+    eps = jnp.finfo(dtype).eps
+    rho0 = float(np.max(np.linalg.norm(fit_offsets(), axis=1)))
+    return jnp.asarray(rho0, dtype) * (1 + 4 * eps) + 4 * eps * (_norm(query) + rho0)
+
+
 def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask,
                   static_blocks: int, sphere_blocks: int, whole_groups: int = 0,
-                  ordered: bool = False) -> tuple[Array, Array]:
-    """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,)).
-    ``ordered``: the tables are already in :func:`spatial_order` (see :func:`_ordered`)."""
+                  ordered: bool = False, cover_cos=None, static_spheres=None,
+                  static_sphere_count: int = 2, point_capacity: int = 0) -> tuple[Array, Array, Array]:
+    """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,), whether the
+    kept blocks fit the second pass's capacities (C,)). ``ordered``: the tables are already in
+    :func:`spatial_order` (see :func:`_ordered`) and ``unit`` is (ordered pattern, its order);
+    ``cover_cos``: see :func:`_kept_points`. ``static_spheres`` (centres (S, 3), radius ()): the
+    static points are those spheres on ``unit``, sphere-major (then ``static_points`` is the stored
+    table in its own order): only the ``static_sphere_count`` nearest are screened.
+    ``point_capacity`` > 0: the gathered slots are tested one by one (:func:`_point_candidates`) and
+    at most that many evaluated at the 216 offsets."""
     if not ordered:
-        (static_points, static_mask), unit = _ordered(static_points, static_mask), _ordered(unit)[0]
+        unit = _ordered_pattern(unit)
+        if static_spheres is None:
+            static_points, static_mask = _ordered(static_points, static_mask)
+    unit, unit_order = unit
     dtype = query.dtype
     eps = jnp.finfo(dtype).eps
     count = query.shape[0]
-    offsets = fit_offsets()
-    rho0 = float(np.max(np.linalg.norm(offsets, axis=1)))
-    # |fl(q + o) - q| <= rho'
-    rho = jnp.asarray(rho0, dtype) * (1 + 4 * eps) + 4 * eps * (_norm(query) + rho0)
-    static_points_kept, static_fits = _kept_points(
-        query, anchor, rho, static_points, static_mask, jnp.zeros((count, 1, 3), dtype), jnp.ones((count,), dtype),
-        jnp.ones((count, 1), bool), False, static_blocks)
-    sphere_points_kept, sphere_fits = _kept_points(
+    rho = _rho(query)
+    if static_spheres is None:
+        static_points_kept, static_fits, static_kept = _kept_points(
+            query, anchor, rho, static_points, static_mask, jnp.zeros((count, 1, 3), dtype),
+            jnp.ones((count,), dtype), jnp.ones((count, 1), bool), False, static_blocks)
+    else:  # the nearest static spheres only, as patterns placed on them; points read from the table
+        sphere_centers, sphere_radius = static_spheres
+        chosen, others_clear = _static_spheres(query, anchor, rho, sphere_centers, sphere_radius, static_sphere_count)
+        static_points_kept, static_fits, static_kept = _kept_points(
+            query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), sphere_centers[chosen],
+            jnp.broadcast_to(sphere_radius, (count,)), jnp.ones(chosen.shape, bool), True, static_blocks,
+            cover_cos=cover_cos, stored=(static_points, unit_order, chosen))
+        static_fits = static_fits & others_clear & jnp.all(static_mask)
+    sphere_points_kept, sphere_fits, sphere_kept = _kept_points(
         query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), centers, radius, sphere_mask, True, sphere_blocks,
-        whole_groups)
-    minima = _offset_minima(query, jnp.concatenate([static_points_kept, sphere_points_kept], axis=1))
+        whole_groups, cover_cos)
+    candidates = jnp.concatenate([static_points_kept, sphere_points_kept], axis=1)  # (C, K, 3)
+    points_fit = True
+    if point_capacity:
+        candidates, points_fit = _point_candidates(query, anchor, rho, candidates, point_capacity)
+    minima = _offset_minima(query, candidates)
     # exact whatever the anchor: every dropped slot is farther than the anchor from every offset
     anchor_value = _offset_minima(query, anchor[:, None, :])
     scale = _norm(query) + _norm(anchor) + rho
@@ -217,72 +369,94 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
     has_masked = ~(jnp.all(static_mask) & jnp.all(sphere_mask, axis=-1))
     minima = jnp.where(has_masked[:, None], jnp.minimum(minima, EMPTY_CLOUD_SQUARED_DISTANCE), minima)
     finite = jnp.all(jnp.isfinite(query), axis=-1) & jnp.all(jnp.isfinite(anchor), axis=-1)
-    complete = finite & checked & static_fits & sphere_fits
-    return minima, complete
+    complete = finite & checked & static_fits & sphere_fits & points_fit
+    # a pass with more blocks keeps the same blocks: it can decide the query only if they fit
+    fits_second = (static_kept <= SECOND_STATIC_BLOCKS) & (sphere_kept <= SECOND_SPHERE_BLOCKS)
+    return minima, complete, fits_second
 
 
-def _subset_sizes(count: int, fractions) -> list[int]:
-    return sorted({max(1, min(count, int(np.ceil(f * count)))) for f in fractions})
+def _pass(evaluate, needed, values, complete, fits_second, slice_rows: int):
+    """One pass of the pruning over the ``needed`` rows (C,) only: the rows are put first (stable
+    order), cut into slices of ``slice_rows``, and ``evaluate(rows)`` -> (minima, complete,
+    fits_second) runs for the slices that hold a needed row (``lax.cond`` skips the others, so a
+    pass costs about its number of needed rows). Returns the updated (values, complete, fits_second)."""
+    count = needed.shape[0]
+    slices = -(-count // slice_rows)
+    order = jnp.argsort(~needed, stable=True)
+    order = jnp.concatenate([order, jnp.broadcast_to(order[:1], (slices * slice_rows - count,))]).reshape(slices, -1)
+    total = jnp.sum(needed)
 
+    def one(index):
+        rows = order[index]
 
-def _redo(pruned, values, complete, static_blocks: int, sphere_blocks: int, whole_groups: int, sizes: list[int]):
-    """Redo the incomplete rows of ``values`` (C, 216) with ``pruned(rows, ...)`` as one compacted
-    sub-batch of the smallest of ``sizes`` that holds them all (none: nothing is done); returns the
-    values and which rows are complete now."""
-    hard = ~complete
+        def run():
+            return evaluate(rows)
 
-    def redo(size):
-        def branch():
-            rows = jnp.nonzero(hard, size=size, fill_value=0)[0]  # filler rows redo row 0: the same values
-            again, ok = pruned(rows, static_blocks, sphere_blocks, whole_groups)
-            return values.at[rows].set(again), complete.at[rows].set(ok)
-        return branch
+        def skip():
+            return (jnp.zeros((slice_rows,) + values.shape[1:], values.dtype), jnp.zeros((slice_rows,), bool),
+                    jnp.zeros((slice_rows,), bool))
 
-    level = jnp.sum(jnp.sum(hard) > jnp.asarray([0] + sizes[:-1]))
-    return jax.lax.switch(level, [lambda: (values, complete)] + [redo(size) for size in sizes])
+        return jax.lax.cond(index * slice_rows < total, run, skip)
+
+    minima, done, fits = jax.lax.map(one, jnp.arange(slices))
+    rows = order.reshape(-1)
+    take = needed[rows]  # a row in a slice twice (the padding repeats the first), or not needed: kept
+    values = values.at[rows].set(jnp.where(take[:, None], minima.reshape(-1, values.shape[1]), values[rows]))
+    complete = complete.at[rows].set(jnp.where(take, done.reshape(-1), complete[rows]))
+    fits_second = fits_second.at[rows].set(jnp.where(take, fits.reshape(-1), fits_second[rows]))
+    return values, complete, fits_second
 
 
 @jax.custom_batching.custom_vmap
-def _search(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask):
+def _search(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask, cover_cos,
+            static_centers, static_radius):
+    del cover_cos, static_centers, static_radius
     return _direct(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask)
 
 
 @_search.def_vmap
 def _rule(axis_size, in_batched, *args):
+    args, (cover_cos, static_centers, static_radius) = args[:8], args[8:]
+    cover_cos = None if in_batched[8] else cover_cos
     batched = [x if b else jnp.broadcast_to(x, (axis_size,) + jnp.shape(x)) for x, b in zip(args, in_batched)]
     direct = jax.vmap(_direct)
     if in_batched[2] or in_batched[3] or in_batched[4]:  # per-run tables: nothing shared to order and screen
         return direct(*batched), True
     query, anchor, _, _, _, centers, radius, sphere_mask = batched
-    # the shared tables in spatial order, once per batch
-    (static_points, static_mask), unit = _ordered(*args[2:4]), _ordered(args[4])[0]
+    # the shared tables in spatial order, once per batch; static points made of spheres on the
+    # pattern (sphere-major) stay as they are: only the nearest spheres are screened
+    pattern = args[4]
+    unit = _ordered_pattern(pattern)
+    on_spheres = (not any(in_batched[9:]) and static_centers.shape[0] > 0
+                  and static_centers.shape[0] * pattern.shape[0] == args[2].shape[0])
+    static_spheres = (static_centers, static_radius) if on_spheres else None
+    static_points, static_mask = args[2:4] if on_spheres else _ordered(*args[2:4])
 
-    def pruned(rows, static_blocks, sphere_blocks, whole_groups=0):
-        parts = [query, anchor, centers, radius, sphere_mask]
-        if rows is not None:
-            parts = [x[rows] for x in parts]
-        # in slices of ROWS_PER_SLICE queries: the (rows, 216, K) intermediates stay small
-        size = parts[0].shape[0]
-        step = ROWS_PER_SLICE if size % ROWS_PER_SLICE == 0 else size
-        sliced = [x.reshape((size // step, step) + x.shape[1:]) for x in parts]
-
-        def one(p):
-            q, a, c, r, m = p
+    def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0):
+        def evaluate(rows):
+            q, a, c, r, m = (x[rows] for x in (query, anchor, centers, radius, sphere_mask))
             return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
-                                 whole_groups, ordered=True)
+                                 whole_groups, ordered=True, cover_cos=cover_cos, static_spheres=static_spheres,
+                                 static_sphere_count=static_sphere_count, point_capacity=point_capacity)
+        return evaluate
 
-        minima, complete = jax.lax.map(one, sliced)
-        return minima.reshape(size, -1), complete.reshape(size)
-
-    values, complete = pruned(None, STATIC_BLOCKS, SPHERE_BLOCKS)
-    # the undecided queries again, compacted, with more blocks; then with every sphere whole
-    # (lpjax.rollout passes only the other robots' spheres). A later pass gathers a superset of
-    # an earlier one's candidates, so a query decided before is decided again, with the same values
-    for static_blocks, sphere_blocks, whole_groups, fractions in (
-            (SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SUBSET_FRACTIONS),
-            (SECOND_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_SPHERE_FRACTIONS)):
-        values, complete = _redo(pruned, values, complete, static_blocks, sphere_blocks, whole_groups,
-                                 _subset_sizes(axis_size, fractions))
+    # queries deep inside another robot's sphere (its cap is most of the sphere: more blocks than
+    # the second pass gathers) go straight to the whole spheres
+    rho = _rho(query)
+    cap = _cap_cos(query, rho, centers, radius, pattern, -1.0 if cover_cos is None else cover_cos)
+    deep = jnp.any(sphere_mask & (cap < DEEP_CAP_COS), axis=1)
+    values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
+    complete, fits_second = jnp.zeros((axis_size,), bool), jnp.zeros((axis_size,), bool)
+    # the first pass; the undecided again with more blocks (only those whose kept blocks fit them:
+    # the test, and so the kept blocks, are the same); then with every sphere whole (lpjax.rollout
+    # passes only the other robots' spheres). Every pass gives the exact minima of the rows it decides
+    for evaluate, needed in (
+            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS), lambda: ~deep),
+            (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
+             lambda: ~complete & fits_second & ~deep),
+            (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete),
+            (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete)):
+        values, complete, fits_second = _pass(evaluate, needed(), values, complete, fits_second, ROWS_PER_SLICE)
     # the straightforward evaluation a few queries at a time (its (216, N) distances are large). Only
     # the per-query operands are mapped over: the shared tables broadcast to the batch would be
     # materialized as the cond's operands on every call, taken or not (about 25 MB for 256 queries)
@@ -298,7 +472,8 @@ def _rule(axis_size, in_batched, *args):
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,
-               radius: Array, sphere_mask: Array, search: str = "matmul") -> Array:
+               radius: Array, sphere_mask: Array, search: str = "matmul", cover_cos: Array | None = None,
+               static_sphere_centers: Array | None = None, static_sphere_radius: Array | None = None) -> Array:
     """min over the cloud [static points; spheres centers[s] + radius * unit] of the squared distance
     to fl(query + o) for the 216 fitting offsets o (216,) [m^2], masked slots at ``EMPTY_CLOUD_SQUARED_DISTANCE``.
 
@@ -306,6 +481,11 @@ def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: A
     gives the same result; the nearest gives the fastest); static_points (N, 3), static_mask (N,);
     unit (M, 3) the spheres' shared pattern; centers (S, 3) [m]; radius () [m]; sphere_mask (S,).
     ``search`` (static): ``"direct"`` or ``"matmul"`` (pruned under vmap; same values).
+    ``cover_cos`` (): :func:`lpjax.cloud.unit_sphere_grid_cover_cos` of ``unit`` (the pruning's cap
+    test, :func:`_cap_cos`; None: not known, no cap test; the values are the same either way).
+    ``static_sphere_centers`` (S, 3), ``static_sphere_radius`` (): when ``static_points`` are
+    those spheres on ``unit`` (sphere-major, as :class:`lpjax.scenario.Scenario` keeps them), the
+    pruning screens only the nearest few (same values; None: the whole static table).
     """
     if search not in SEARCHES:
         raise ValueError(f"sim.nearest: {search!r} is not one of {SEARCHES}")
@@ -313,4 +493,8 @@ def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: A
     args = (query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask)
     if search == "direct":
         return _direct(*args)
-    return _search(*args)
+    # -1: no direction is known to be near a pattern point, so no cap prunes anything
+    if static_sphere_centers is None:
+        static_sphere_centers, static_sphere_radius = jnp.zeros((0, 3), query.dtype), 0.0
+    return _search(*args, jnp.asarray(-1.0 if cover_cos is None else cover_cos, query.dtype),
+                   jnp.asarray(static_sphere_centers, query.dtype), jnp.asarray(static_sphere_radius, query.dtype))

@@ -328,7 +328,10 @@ def robot_command(
                                                          params.robot_radius, config.nearest)
         other_positions, others = other_robots(robot, view_positions, present)
         minima = fit_lib.fit_minima(state.position, point, scenario.static_cloud.points, scenario.static_cloud.mask,
-                                    scenario.robot_sphere_unit, other_positions, params.robot_radius, others)
+                                    scenario.robot_sphere_unit, other_positions, params.robot_radius, others,
+                                    cover_cos=scenario.robot_sphere_cover_cos,
+                                    static_sphere_centers=scenario.static_sphere_centers,
+                                    static_sphere_radius=scenario.static_sphere_radius)
         barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, params.delta, minima - params.delta**2)
         static_clearance = jnp.sqrt(static_d2)
 

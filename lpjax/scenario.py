@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from lpjax.cloud import PointCloud, sphere_grid_size, sphere_surface_cloud, unit_sphere_grid
+from lpjax.cloud import PointCloud, sphere_grid_size, sphere_surface_cloud, unit_sphere_grid, unit_sphere_grid_cover_cos
 
 
 class Scenario(NamedTuple):
@@ -41,6 +41,9 @@ class Scenario(NamedTuple):
     mpc_obstacles: Any = None  # lpjax.baselines.mpc_cbf.DiscObstacles of the static spheres (controller=mpc_cbf)
     static_sphere_centers: Any = None  # (S, 3): the static spheres when they share one radius (else None)
     static_sphere_radius: Any = None  # (): that radius; static_cloud is then sphere-major on robot_sphere_unit
+    # (): lower bound of cos(angle) from any direction to its nearest robot_sphere_unit direction
+    # (cloud.unit_sphere_grid_cover_cos; None: unknown, the pruned fit then does not use it)
+    robot_sphere_cover_cos: Any = None
 
 
 def _as_points(value, name: str) -> np.ndarray:
@@ -97,6 +100,7 @@ def make_scenario(
         # one radius: the static cloud is c_s + r u on the shared pattern (nearest.nearest_on_static_spheres)
         static_sphere_centers=jnp.asarray(centers, dtype) if one_radius else None,
         static_sphere_radius=jnp.asarray(radii[0], dtype) if one_radius else None,
+        robot_sphere_cover_cos=jnp.asarray(unit_sphere_grid_cover_cos(grid), dtype),
     )
 
 

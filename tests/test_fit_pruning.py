@@ -51,7 +51,8 @@ SAMPLES_SCRIPT = textwrap.dedent("""
             point, d2, _ = perceived_nearest(rb, q, v, p, scenario, r)
             others = p & (jnp.arange(k) != rb)
             minima = fit_samples.fit_minima(q, point + shift, scenario.static_cloud.points,
-                                            scenario.static_cloud.mask, scenario.robot_sphere_unit, v, r, others)
+                                            scenario.static_cloud.mask, scenario.robot_sphere_unit, v, r, others,
+                                            cover_cos=scenario.robot_sphere_cover_cos)
             info = barrier.barrier_from_fit_samples(point, d2, 0.1, minima - 0.1 ** 2)
             return info.gradient, info.hessian, minima - 0.1 ** 2
 
@@ -59,13 +60,16 @@ SAMPLES_SCRIPT = textwrap.dedent("""
         args = (query, views, jnp.asarray(present), radius, jnp.asarray(robot))
         anchors = jax.jit(jax.vmap(lambda *a: perceived_nearest(a[4], a[0], a[1], a[2], scenario, a[3])[0]))(*args)
         others = jnp.asarray(present) & (jnp.arange(k)[None] != robot[:, None])
-        _, complete = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
-                                                scenario.robot_sphere_unit, views, radius, others,
-                                                fit_samples.STATIC_BLOCKS, fit_samples.SPHERE_BLOCKS)
+        cover_cos = scenario.robot_sphere_cover_cos
+        _, complete, _ = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
+                                                   scenario.robot_sphere_unit, views, radius, others,
+                                                   fit_samples.STATIC_BLOCKS, fit_samples.SPHERE_BLOCKS,
+                                                   cover_cos=cover_cos)
         complete = np.asarray(complete)
-        _, second = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
-                                              scenario.robot_sphere_unit, views, radius, others,
-                                              fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS)
+        _, second, _ = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
+                                                 scenario.robot_sphere_unit, views, radius, others,
+                                                 fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
+                                                 cover_cos=cover_cos)
         no_shift = jnp.zeros((count, 3), jnp.float32)
         # a mixed batch (second pass for the undecided), an all-decided one (first pass only), and one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
