@@ -47,16 +47,20 @@ SAMPLES_SCRIPT = textwrap.dedent("""
             info = barrier.barrier_quadratic_fit(q, cloud, 0.1)
             return info.gradient, info.hessian, jax.vmap(lambda x: barrier.barrier_value(x, cloud, 0.1))(q + jnp.asarray(barrier.fit_offsets(), q.dtype))
 
-        def pruned(q, v, p, r, rb, shift):
+        def pruned(q, v, p, r, rb, shift, spheres):
             point, d2, _ = perceived_nearest(rb, q, v, p, scenario, r)
             others = p & (jnp.arange(k) != rb)
+            # the static points as a table, or (as lpjax.rollout passes them) as spheres on the pattern
+            static = ({"static_sphere_centers": scenario.static_sphere_centers,
+                       "static_sphere_radius": scenario.static_sphere_radius} if spheres else {})
             minima = fit_samples.fit_minima(q, point + shift, scenario.static_cloud.points,
                                             scenario.static_cloud.mask, scenario.robot_sphere_unit, v, r, others,
-                                            cover_cos=scenario.robot_sphere_cover_cos)
+                                            cover_cos=scenario.robot_sphere_cover_cos, **static)
             info = barrier.barrier_from_fit_samples(point, d2, 0.1, minima - 0.1 ** 2)
             return info.gradient, info.hessian, minima - 0.1 ** 2
 
-        full_batch, pruned_batch = jax.jit(jax.vmap(full)), jax.jit(jax.vmap(pruned))
+        full_batch = jax.jit(jax.vmap(full))
+        pruned_batches = [jax.jit(jax.vmap(lambda *a, s=spheres: pruned(*a, s))) for spheres in (False, True)]
         args = (query, views, jnp.asarray(present), radius, jnp.asarray(robot))
         anchors = jax.jit(jax.vmap(lambda *a: perceived_nearest(a[4], a[0], a[1], a[2], scenario, a[3])[0]))(*args)
         others = jnp.asarray(present) & (jnp.arange(k)[None] != robot[:, None])
@@ -66,24 +70,32 @@ SAMPLES_SCRIPT = textwrap.dedent("""
                                                    fit_samples.STATIC_BLOCKS, fit_samples.SPHERE_BLOCKS,
                                                    cover_cos=cover_cos)
         complete = np.asarray(complete)
-        _, second, _ = fit_samples._pruned_batch(query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask,
-                                                 scenario.robot_sphere_unit, views, radius, others,
-                                                 fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
-                                                 cover_cos=cover_cos)
+        second = {}
+        for name_, cap in (("cap", cover_cos), ("no_cap", None)):
+            second[name_] = np.asarray(fit_samples._pruned_batch(
+                query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
+                views, radius, others, fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
+                cover_cos=cap)[1])
+        rho = fit_samples._rho(query)
+        caps = fit_samples._cap_cos(query, rho, views, radius, scenario.robot_sphere_unit, cover_cos)
+        deep = np.asarray(jnp.any(others & (caps < fit_samples.DEEP_CAP_COS), axis=1))
         no_shift = jnp.zeros((count, 3), jnp.float32)
         # a mixed batch (second pass for the undecided), an all-decided one (first pass only), and one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
         easy = np.resize(np.flatnonzero(complete), count)
         for rows, shift in ((np.arange(count), no_shift), (easy, no_shift), (np.arange(count), no_shift + 5.0)):
             batch = [jnp.asarray(np.asarray(a)[rows]) for a in args]
-            for e, g in zip(full_batch(*batch), pruned_batch(*batch, shift)):
-                np.testing.assert_array_equal(np.asarray(g), np.asarray(e))
+            expected = full_batch(*batch)
+            for pruned_batch in pruned_batches:
+                for e, g in zip(expected, pruned_batch(*batch, shift)):
+                    np.testing.assert_array_equal(np.asarray(g), np.asarray(e))
         # unbatched: the straightforward evaluation
         one = fit_samples.fit_minima(query[0], anchors[0], scenario.static_cloud.points, scenario.static_cloud.mask,
                                      scenario.robot_sphere_unit, views[0], radius[0], others[0])
         np.testing.assert_array_equal(np.asarray(one - 0.1 ** 2), np.asarray(full_batch(*args)[2][0]))
-        report[name] = {"first_pass_complete": int(complete.sum()), "second_pass_complete": int(np.sum(second)),
-                        "queries": count}
+        report[name] = {"first_pass_complete": int(complete.sum()), "second_pass_complete": int(np.sum(second["cap"])),
+                        "second_pass_complete_without_cap": int(np.sum(second["no_cap"])),
+                        "deep": int(deep.sum()), "queries": count}
     print(json.dumps(report))
 """)
 
@@ -97,6 +109,29 @@ def check_samples(count, scenarios):
         # every pass was exercised: some queries decided on the first pass, some on the second (more
         # blocks), the others only with whole spheres
         assert 0 < row["first_pass_complete"] < row["second_pass_complete"] < row["queries"], (name, row)
+        # the cap test decides queries the block test alone cannot (a robot inside another's sphere),
+        # and some queries are deep enough to go straight to whole spheres
+        assert row["second_pass_complete_without_cap"] < row["second_pass_complete"], (name, row)
+        assert 0 < row["deep"] < row["queries"], (name, row)
+
+
+def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
+    """Every direction is within the bound's angle of a pattern point's direction (checked on random
+    directions, an independent sampling), and the bound is not far above the worst one found."""
+    import numpy as np
+
+    from lpjax.cloud import unit_sphere_grid, unit_sphere_grid_cover_cos
+
+    rng = np.random.default_rng(7)
+    directions = rng.normal(size=(60_000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    for grid in (5, 12, 37, 41):
+        pattern = unit_sphere_grid(grid).astype(np.float32).astype(np.float64)
+        pattern /= np.linalg.norm(pattern, axis=1, keepdims=True)
+        best = np.concatenate([np.max(chunk @ pattern.T, axis=1) for chunk in np.array_split(directions, 12)])
+        bound = unit_sphere_grid_cover_cos(grid)
+        assert np.min(best) >= bound, (grid, np.min(best), bound)
+        assert np.arccos(bound) <= 1.6 * np.arccos(np.min(best)), (grid, np.arccos(bound), np.arccos(np.min(best)))
 
 
 def test_pruned_fit_samples_equal_the_full_evaluation():
