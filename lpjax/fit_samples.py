@@ -19,19 +19,29 @@ each query only blocks of cloud slots that may hold such a point are kept:
    product screen, minus its rounding bound), an upper bound of |p - a| from the block's ball; a
    block is dropped when lower - |q - a|^2 > 2 rho' upper + a rounding margin (32 eps times the
    squared scale |q| + |a| + the table's reach + rho');
-3. the kept blocks (at most ``static_blocks`` and ``sphere_blocks``, taken by
-   :func:`lpjax.nearest.first_blocks`) are gathered and every offset evaluated on them with the
+3. on a sampled sphere c + r u there is a second test, the *cap* (:func:`_cap_cos`): a point
+   nearest to some X lies within beta + asin(rho' / |q - c|) of the direction of q - c, beta a
+   little over the pattern's covering angle (:func:`lpjax.cloud.unit_sphere_grid_cover_cos`); a
+   block whose ball lies outside the cap is dropped too. It decides queries inside another
+   robot's sphere, where the anchor test keeps most of it;
+4. static points made of spheres on the pattern (sphere-major, as a scenario with one obstacle
+   radius keeps them) are screened as patterns placed on the 2-3 spheres with the smallest
+   lower bound (the others are shown to hold no candidate), and read from the stored table;
+5. the kept blocks (at most ``static_blocks`` and ``sphere_blocks``, taken by
+   :func:`lpjax.nearest.first_blocks`) are gathered (on the first pass their slots are tested one
+   by one, and at most ``FIRST_POINTS`` kept) and every offset evaluated on them with the
    straightforward arithmetic (per axis: fl(q_i + o_i), the differences and squares, then
    (x^2 + y^2) + z^2 -- the same operations on the same numbers); the result is checked to be
    <= the anchor's own value (plus the anchor's rounding), which makes it exact whatever the anchor.
 
-A query is *complete* when neither part kept more blocks than it may gather, the check holds and the
-inputs are finite. Incomplete queries (a robot that reached into a wall, or close to another
-robot's sphere) are redone as a compacted sub-batch (the smallest of :data:`SUBSET_FRACTIONS` of
-the batch that holds them) with twice the blocks; those still incomplete (typically a query inside
-another robot's sphere, where much of that sphere can be nearest to some offset) once more with
-every sphere block gathered; if any is still incomplete, the whole batch takes the straightforward
-evaluation (``lax.cond``), so the result never differs.
+A query is *complete* when no part kept more blocks (or slots) than it may gather, the check holds
+and the inputs are finite. The passes: the first (16 + 16 blocks); the undecided whose kept blocks
+fit twice as many, again with 32 + 32; then every sphere whole (queries deep in another robot's
+sphere, whose cap is most of it, go there directly), first with few static blocks, then with 32.
+Each pass runs only on the rows it needs: they are sorted first, cut into slices of
+``ROWS_PER_SLICE``, and a ``lax.cond`` skips the slices without one. If any query is still
+incomplete, the whole batch takes the straightforward evaluation (``lax.cond``), so the result
+never differs.
 As in :mod:`lpjax.nearest`, under a second, outer ``vmap`` the conditions become selects.
 """
 
@@ -400,7 +410,9 @@ def _pass(evaluate, needed, values, complete, fits_second, slice_rows: int):
 
     minima, done, fits = jax.lax.map(one, jnp.arange(slices))
     rows = order.reshape(-1)
-    take = needed[rows]  # a row in a slice twice (the padding repeats the first), or not needed: kept
+    # only needed rows take the new values, and the padding (a repeat of the first row, in a slice
+    # that may have been skipped) never does: a row is then written once
+    take = needed[rows] & (jnp.arange(rows.shape[0]) < count)
     values = values.at[rows].set(jnp.where(take[:, None], minima.reshape(-1, values.shape[1]), values[rows]))
     complete = complete.at[rows].set(jnp.where(take, done.reshape(-1), complete[rows]))
     fits_second = fits_second.at[rows].set(jnp.where(take, fits.reshape(-1), fits_second[rows]))

@@ -80,10 +80,12 @@ SAMPLES_SCRIPT = textwrap.dedent("""
         caps = fit_samples._cap_cos(query, rho, views, radius, scenario.robot_sphere_unit, cover_cos)
         deep = np.asarray(jnp.any(others & (caps < fit_samples.DEEP_CAP_COS), axis=1))
         no_shift = jnp.zeros((count, 3), jnp.float32)
-        # a mixed batch (second pass for the undecided), an all-decided one (first pass only), and one
+        # a mixed batch (second pass for the undecided), an all-decided one (first pass only), one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
         easy = np.resize(np.flatnonzero(complete), count)
-        for rows, shift in ((np.arange(count), no_shift), (easy, no_shift), (np.arange(count), no_shift + 5.0)):
+        # (and one whose size is not a whole number of slices: the last slice is padded)
+        for rows, shift in ((np.arange(count), no_shift), (easy, no_shift), (np.arange(count), no_shift + 5.0),
+                            (np.arange(count - 5), no_shift[5:])):
             batch = [jnp.asarray(np.asarray(a)[rows]) for a in args]
             expected = full_batch(*batch)
             for pruned_batch in pruned_batches:
