@@ -78,9 +78,10 @@ WHOLE_STATIC_BLOCKS = 8
 #: Static spheres screened per query (when the static points are spheres on the shared pattern)
 #: on the first pass and on the later ones.
 STATIC_SPHERES, SECOND_STATIC_SPHERES = 2, 3
-#: Queries evaluated at a time (bounds the intermediates' memory; with both cores busy 16 measured
-#: fastest here: 2,048 doorway-reference runs, 54 s against 58 s for 8 or 32 and 65 s for 64).
-ROWS_PER_SLICE = 16
+#: Queries evaluated at a time: by the light first passes, by the general one, and by the later
+#: passes (few rows). A slice runs a few hundred small XLA operations whatever its size, so large
+#: slices spread that cost; the later passes keep small ones, so that few rows cost little.
+LIGHT_ROWS_PER_SLICE, FIRST_ROWS_PER_SLICE, ROWS_PER_SLICE = 64, 32, 16
 #: Queries the straightforward fallback evaluates at a time (its (216, N) distances are large).
 DIRECT_ROWS = 8
 #: Rounding margin of the block test, in units of eps times the squared scale.
@@ -255,7 +256,7 @@ def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, 
         group = jnp.minimum(flat_index // slots, spheres.shape[1] - 1)  # (padding slots are not real)
         slot = order[jnp.where(real, flat_index % slots, 0)]
         sphere = jnp.take_along_axis(spheres, group.reshape(count, -1), axis=1).reshape(group.shape)
-        points = stored_points[sphere * slots + slot]
+        points = nearest_lib.gather_rows(stored_points, sphere * slots + slot)
     points = jnp.where((valid & real)[..., None], points, jnp.inf)
     return points.reshape(count, -1, 3), fits, kept_count
 
@@ -274,32 +275,41 @@ def _point_candidates(query, anchor, rho, points, capacity: int):
     candidate = finite & (to_query - sum_of_squares(query - anchor)[:, None]
                           <= margin + 2.0 * rho[:, None] * to_anchor * (1 + 8 * eps))
     chosen = nearest_lib.first_blocks(candidate, capacity)  # (C, capacity), the last repeated
-    picked = jnp.take_along_axis(points, chosen[..., None], axis=1)
+    picked = jnp.stack([jnp.take_along_axis(points[..., axis], chosen, axis=1) for axis in range(3)], axis=-1)
     any_candidate = jnp.any(candidate, axis=-1)
     picked = jnp.where(any_candidate[:, None, None], picked, jnp.inf)
     return picked, jnp.sum(candidate, axis=-1) <= capacity
 
 
-def _static_spheres(query, anchor, rho, centers, radius, spheres: int):
-    """The ``spheres`` static spheres (C, spheres) with the smallest lower bound of |q - p| (index
-    order), and whether every other one provably holds no candidate (C,): for each of its points,
-    |q - p|^2 - |q - a|^2 > 2 rho' |p - a| (the block test, with |q - p| >= ||q - c| - r| and
-    |p - a| <= |a - c| + r, less the stored points' rounding)."""
+def _relevant_spheres(query, anchor, rho, centers, radius) -> tuple[Array, Array]:
+    """Which sampled spheres may hold a candidate (C, S), and a lower bound of |q - p| over each
+    (C, S). centers (S, 3) or (C, S, 3) [m], radius () or (C,) [m]. A sphere holds none when for
+    each of its points |q - p|^2 - |q - a|^2 > 2 rho' |p - a| (the block test, with
+    |q - p| >= ||q - c| - r| and |p - a| <= |a - c| + r, less the points' rounding)."""
     dtype = query.dtype
     eps = jnp.finfo(dtype).eps
-    point_error = 4 * eps * (_norm(centers) + jnp.abs(radius))  # (S,)
-    distance = _norm(query[:, None, :] - centers[None])  # (C, S)
-    lower = jnp.maximum(jnp.abs(distance - jnp.abs(radius)) - point_error, 0.0)
-    upper = _norm(anchor[:, None, :] - centers[None]) + jnp.abs(radius) + point_error
+    centers = jnp.broadcast_to(centers, query.shape[:1] + centers.shape[-2:])
+    radius = jnp.abs(jnp.broadcast_to(radius, query.shape[:1]))[:, None]
+    point_error = 4 * eps * (_norm(centers) + radius)  # (C, S)
+    distance = _norm(query[:, None, :] - centers)
+    lower = jnp.maximum(jnp.abs(distance - radius) - point_error, 0.0)
+    upper = _norm(anchor[:, None, :] - centers) + radius + point_error
     anchor_sq = sum_of_squares(query - anchor)
-    size = _norm(query) + _norm(anchor) + jnp.max(_norm(centers)) + jnp.abs(radius) + rho
+    size = _norm(query) + _norm(anchor) + jnp.max(_norm(centers) + radius, axis=1) + rho
     margin = MARGIN_EPS * eps * size * size
     irrelevant = lower * lower > (anchor_sq + margin)[:, None] + 2.0 * rho[:, None] * upper
+    return ~irrelevant | ~jnp.isfinite(distance), jnp.where(jnp.isfinite(lower), lower, -1.0)
+
+
+def _static_spheres(query, anchor, rho, centers, radius, spheres: int):
+    """The ``spheres`` static spheres (C, spheres) with the smallest lower bound of |q - p| (index
+    order), and whether every other one provably holds no candidate (C,) (:func:`_relevant_spheres`)."""
+    relevant, lower = _relevant_spheres(query, anchor, rho, centers, radius)
     take = min(spheres, centers.shape[0])
     _, chosen = jax.lax.top_k(-lower, take)
     chosen = jnp.sort(chosen, axis=1)
     is_chosen = jnp.zeros(lower.shape, bool).at[jnp.arange(lower.shape[0])[:, None], chosen].set(True)
-    fits = jnp.all(irrelevant | is_chosen | ~jnp.isfinite(distance), axis=1) & jnp.all(jnp.isfinite(distance), axis=1)
+    fits = jnp.all(~relevant | is_chosen, axis=1) & jnp.all(lower >= 0, axis=1)
     return chosen, fits
 
 
@@ -334,7 +344,8 @@ def _rho(query: Array) -> Array:
 def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask,
                   static_blocks: int, sphere_blocks: int, whole_groups: int = 0,
                   ordered: bool = False, cover_cos=None, static_spheres=None,
-                  static_sphere_count: int = 2, point_capacity: int = 0) -> tuple[Array, Array, Array]:
+                  static_sphere_count: int = 2, point_capacity: int = 0,
+                  robot_spheres: bool = True) -> tuple[Array, Array, Array]:
     """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,), whether the
     kept blocks fit the second pass's capacities (C,)). ``ordered``: the tables are already in
     :func:`spatial_order` (see :func:`_ordered`) and ``unit`` is (ordered pattern, its order);
@@ -342,7 +353,8 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
     static points are those spheres on ``unit``, sphere-major (then ``static_points`` is the stored
     table in its own order): only the ``static_sphere_count`` nearest are screened.
     ``point_capacity`` > 0: the gathered slots are tested one by one (:func:`_point_candidates`) and
-    at most that many evaluated at the 216 offsets."""
+    at most that many evaluated at the 216 offsets. ``robot_spheres`` False: the spheres
+    (``centers``) are not screened, and a query is decided only if none of them may hold a candidate."""
     if not ordered:
         unit = _ordered_pattern(unit)
         if static_spheres is None:
@@ -356,6 +368,11 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
         static_points_kept, static_fits, static_kept = _kept_points(
             query, anchor, rho, static_points, static_mask, jnp.zeros((count, 1, 3), dtype),
             jnp.ones((count,), dtype), jnp.ones((count, 1), bool), False, static_blocks)
+    elif static_sphere_count == 0:  # decided only if no static sphere may hold a candidate
+        relevant, _ = _relevant_spheres(query, anchor, rho, *static_spheres)
+        static_fits = ~jnp.any(relevant, axis=1)
+        static_kept = jnp.zeros((count,), jnp.int32)
+        static_points_kept = jnp.zeros((count, 0, 3), dtype)
     else:  # the nearest static spheres only, as patterns placed on them; points read from the table
         sphere_centers, sphere_radius = static_spheres
         chosen, others_clear = _static_spheres(query, anchor, rho, sphere_centers, sphere_radius, static_sphere_count)
@@ -364,10 +381,16 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
             jnp.broadcast_to(sphere_radius, (count,)), jnp.ones(chosen.shape, bool), True, static_blocks,
             cover_cos=cover_cos, stored=(static_points, unit_order, chosen))
         static_fits = static_fits & others_clear & jnp.all(static_mask)
-    sphere_points_kept, sphere_fits, sphere_kept = _kept_points(
-        query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), centers, radius, sphere_mask, True, sphere_blocks,
-        whole_groups, cover_cos)
-    candidates = jnp.concatenate([static_points_kept, sphere_points_kept], axis=1)  # (C, K, 3)
+    if robot_spheres:
+        sphere_points_kept, sphere_fits, sphere_kept = _kept_points(
+            query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), centers, radius, sphere_mask, True,
+            sphere_blocks, whole_groups, cover_cos)
+        candidates = jnp.concatenate([static_points_kept, sphere_points_kept], axis=1)  # (C, K, 3)
+    else:  # decided only if no other robot's sphere may hold a candidate
+        relevant, _ = _relevant_spheres(query, anchor, rho, centers, radius)
+        sphere_fits = ~jnp.any(relevant & sphere_mask, axis=1)
+        sphere_kept = jnp.zeros((count,), jnp.int32)
+        candidates = static_points_kept
     points_fit = True
     if point_capacity:
         candidates, points_fit = _point_candidates(query, anchor, rho, candidates, point_capacity)
@@ -419,6 +442,28 @@ def _pass(evaluate, needed, values, complete, fits_second, slice_rows: int):
     return values, complete, fits_second
 
 
+def routes(query, anchor, centers, radius, sphere_mask, pattern, cover_cos=None, static_spheres=None):
+    """Which first pass each of C queries takes (each (C,) bool; none: the general first pass):
+
+    - deep: inside another robot's sphere so deep that its cap (:func:`_cap_cos`) is most of the
+      sphere (more blocks than the second pass gathers): straight to whole spheres;
+    - robots_only: no static sphere may hold a candidate (:func:`_relevant_spheres`): only the
+      other robots' spheres are screened;
+    - one_static_only: one static sphere and no other robot's sphere may: only that sphere is.
+
+    query, anchor (C, 3); centers (C, S, 3), radius (C,), sphere_mask (C, S): the other robots'
+    spheres; pattern (M, 3); static_spheres: (centres (S', 3), radius ()) or None (a static table:
+    the general pass)."""
+    rho = _rho(query)
+    cap = _cap_cos(query, rho, centers, radius, pattern, -1.0 if cover_cos is None else cover_cos)
+    deep = jnp.any(sphere_mask & (cap < DEEP_CAP_COS), axis=1)
+    if static_spheres is None:
+        return deep, jnp.zeros_like(deep), jnp.zeros_like(deep)
+    robot_relevant = jnp.any(_relevant_spheres(query, anchor, rho, centers, radius)[0] & sphere_mask, axis=1)
+    static_relevant = jnp.sum(_relevant_spheres(query, anchor, rho, *static_spheres)[0], axis=1)
+    return deep, ~deep & (static_relevant == 0), ~deep & ~robot_relevant & (static_relevant == 1)
+
+
 @jax.custom_batching.custom_vmap
 def _search(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask, cover_cos,
             static_centers, static_radius):
@@ -444,31 +489,36 @@ def _rule(axis_size, in_batched, *args):
     static_spheres = (static_centers, static_radius) if on_spheres else None
     static_points, static_mask = args[2:4] if on_spheres else _ordered(*args[2:4])
 
-    def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0):
+    def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0,
+               robot_spheres=True):
         def evaluate(rows):
             q, a, c, r, m = (x[rows] for x in (query, anchor, centers, radius, sphere_mask))
             return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
                                  whole_groups, ordered=True, cover_cos=cover_cos, static_spheres=static_spheres,
-                                 static_sphere_count=static_sphere_count, point_capacity=point_capacity)
+                                 static_sphere_count=static_sphere_count, point_capacity=point_capacity,
+                                 robot_spheres=robot_spheres)
         return evaluate
 
-    # queries deep inside another robot's sphere (its cap is most of the sphere: more blocks than
-    # the second pass gathers) go straight to the whole spheres
-    rho = _rho(query)
-    cap = _cap_cos(query, rho, centers, radius, pattern, -1.0 if cover_cos is None else cover_cos)
-    deep = jnp.any(sphere_mask & (cap < DEEP_CAP_COS), axis=1)
+    deep, robots_only, one_static_only = routes(query, anchor, centers, radius, sphere_mask, pattern, cover_cos,
+                                                static_spheres)
     values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
     complete, fits_second = jnp.zeros((axis_size,), bool), jnp.zeros((axis_size,), bool)
     # the first pass; the undecided again with more blocks (only those whose kept blocks fit them:
     # the test, and so the kept blocks, are the same); then with every sphere whole (lpjax.rollout
     # passes only the other robots' spheres). Every pass gives the exact minima of the rows it decides
-    for evaluate, needed in (
-            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS), lambda: ~deep),
+    for evaluate, needed, slice_rows in (
+            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, 0, FIRST_POINTS), lambda: robots_only, LIGHT_ROWS_PER_SLICE),
+            (pruned(STATIC_BLOCKS, 0, 0, 1, FIRST_POINTS, robot_spheres=False), lambda: one_static_only,
+             LIGHT_ROWS_PER_SLICE),
+            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS), lambda: ~complete & ~deep,
+             FIRST_ROWS_PER_SLICE),
             (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
-             lambda: ~complete & fits_second & ~deep),
-            (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete),
-            (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete)):
-        values, complete, fits_second = _pass(evaluate, needed(), values, complete, fits_second, ROWS_PER_SLICE)
+             lambda: ~complete & fits_second & ~deep, ROWS_PER_SLICE),
+            (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete,
+             ROWS_PER_SLICE),
+            (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete,
+             ROWS_PER_SLICE)):
+        values, complete, fits_second = _pass(evaluate, needed(), values, complete, fits_second, slice_rows)
     # the straightforward evaluation a few queries at a time (its (216, N) distances are large). Only
     # the per-query operands are mapped over: the shared tables broadcast to the batch would be
     # materialized as the cond's operands on every call, taken or not (about 25 MB for 256 queries)

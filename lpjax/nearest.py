@@ -188,6 +188,12 @@ def _first_blocks_top_k(near: Array, count: int) -> Array:
     return jnp.where(found, chosen, jnp.where(found[:, :1], last, 0))
 
 
+def gather_rows(table: Array, index: Array) -> Array:
+    """``table[index]`` for a table of points (N, 3): the same values, gathered one coordinate at a
+    time (XLA's CPU gather of 3-float rows measured about 5x slower than three scalar gathers)."""
+    return jnp.stack([table[:, axis][index] for axis in range(table.shape[-1])], axis=-1)
+
+
 def block_points(screened: Screen, chosen: Array, base, scale, group_mask, affine: bool):
     """Slots of the ``chosen`` blocks (C, K): points (C, K, B, 3) computed as the straightforward
     search does, valid (C, K, B) (slot and group unmasked), flat index (C, K, B) and real (C, K, B)
@@ -195,7 +201,7 @@ def block_points(screened: Screen, chosen: Array, base, scale, group_mask, affin
     block, blocks_per_group, slots = screened.block, screened.blocks_per_group, screened.slots
     group, block_in_group = chosen // blocks_per_group, chosen % blocks_per_group
     slot = block_in_group[..., None] * block + jnp.arange(block)  # (C, K, B)
-    unit = screened.table[slot]  # (C, K, B, 3)
+    unit = gather_rows(screened.table, slot)  # (C, K, B, 3)
     rows = jnp.arange(chosen.shape[0])[:, None]
     if affine:
         points = base[rows, group][:, :, None, :] + scale[:, None, None, None] * unit

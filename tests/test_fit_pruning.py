@@ -76,9 +76,9 @@ SAMPLES_SCRIPT = textwrap.dedent("""
                 query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
                 views, radius, others, fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
                 cover_cos=cap)[1])
-        rho = fit_samples._rho(query)
-        caps = fit_samples._cap_cos(query, rho, views, radius, scenario.robot_sphere_unit, cover_cos)
-        deep = np.asarray(jnp.any(others & (caps < fit_samples.DEEP_CAP_COS), axis=1))
+        deep, robots_only, one_static_only = (np.asarray(x) for x in fit_samples.routes(
+            query, anchors, views, radius, others, scenario.robot_sphere_unit, cover_cos,
+            (scenario.static_sphere_centers, scenario.static_sphere_radius)))
         no_shift = jnp.zeros((count, 3), jnp.float32)
         # a mixed batch (second pass for the undecided), an all-decided one (first pass only), one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
@@ -97,7 +97,8 @@ SAMPLES_SCRIPT = textwrap.dedent("""
         np.testing.assert_array_equal(np.asarray(one - 0.1 ** 2), np.asarray(full_batch(*args)[2][0]))
         report[name] = {"first_pass_complete": int(complete.sum()), "second_pass_complete": int(np.sum(second["cap"])),
                         "second_pass_complete_without_cap": int(np.sum(second["no_cap"])),
-                        "deep": int(deep.sum()), "queries": count}
+                        "deep": int(deep.sum()), "robots_only": int(robots_only.sum()),
+                        "one_static_only": int(one_static_only.sum()), "queries": count}
     print(json.dumps(report))
 """)
 
@@ -114,7 +115,9 @@ def check_samples(count, scenarios):
         # the cap test decides queries the block test alone cannot (a robot inside another's sphere),
         # and some queries are deep enough to go straight to whole spheres
         assert row["second_pass_complete_without_cap"] < row["second_pass_complete"], (name, row)
-        assert 0 < row["deep"] < row["queries"], (name, row)
+        # every first pass has rows (the static points as spheres)
+        for route in ("deep", "robots_only", "one_static_only"):
+            assert 0 < row[route] < row["queries"], (name, row)
 
 
 def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
