@@ -51,10 +51,11 @@ def unit_sphere_grid_cover_cos(grid_size: int) -> float:
     grid phi. By the spherical law of cosines, 1 - cos(angle) = (1 - cos dtheta) +
     sin(theta) sin(theta_a) (1 - cos dphi) <= 2 (1 - cos(D/2)), i.e. cos(angle) >= 2 cos(pi/G) - 1
     (about 0.12 rad for G = 37). The margin covers the float32 pattern's direction (< 1e-6 rad).
+    G <= 2: -1 (no bound: the pattern may be a single point).
     """
-    if grid_size < 2:
-        raise ValueError(f"grid_size: {grid_size} is not >= 2")
-    return float(2.0 * np.cos(np.pi / grid_size) - 1.0 - 1e-5)
+    if grid_size < 1:
+        raise ValueError(f"grid_size: {grid_size} is not >= 1")
+    return float(max(-1.0, 2.0 * np.cos(np.pi / grid_size) - 1.0 - 1e-5))
 
 
 def sphere_surface_points(centers: Array, radii: Array, grid_size: int) -> Array:

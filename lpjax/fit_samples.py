@@ -35,11 +35,14 @@ each query only blocks of cloud slots that may hold such a point are kept:
    <= the anchor's own value (plus the anchor's rounding), which makes it exact whatever the anchor.
 
 A query is *complete* when no part kept more blocks (or slots) than it may gather, the check holds
-and the inputs are finite. The passes: the first (16 + 16 blocks); the undecided whose kept blocks
-fit twice as many, again with 32 + 32; then every sphere whole (queries deep in another robot's
+and the inputs are finite. The passes (:func:`routes` picks each query's first): a light first
+pass over the other robots' spheres only, or over one static sphere only, when the others provably
+hold no candidate; the general first pass (16 + 16 blocks); the undecided whose kept blocks fit
+twice as many, again with 32 + 32; then every sphere whole (queries deep in another robot's
 sphere, whose cap is most of it, go there directly), first with few static blocks, then with 32.
-Each pass runs only on the rows it needs: they are sorted first, cut into slices of
-``ROWS_PER_SLICE``, and a ``lax.cond`` skips the slices without one. If any query is still
+Each pass runs only on the rows it needs: they are sorted first, cut into slices (of
+``LIGHT_ROWS_PER_SLICE``, ``FIRST_ROWS_PER_SLICE`` or ``ROWS_PER_SLICE`` rows), and a
+``lax.cond`` skips the slices without one. If any query is still
 incomplete, the whole batch takes the straightforward evaluation (``lax.cond``), so the result
 never differs.
 As in :mod:`lpjax.nearest`, under a second, outer ``vmap`` the conditions become selects.
@@ -66,8 +69,8 @@ SEARCHES = nearest_lib.SEARCHES
 
 #: Slots per block of the spatially ordered tables.
 BLOCK = 8
-#: Blocks a query may keep (static table, spheres) on the first pass and on the second; the third
-#: keeps the second's static blocks and every sphere block.
+#: Blocks a query may keep (static part, spheres) on the first passes and on the second (the
+#: whole-sphere passes keep every sphere block, and WHOLE_STATIC_BLOCKS, then the second's, static ones).
 STATIC_BLOCKS, SPHERE_BLOCKS = 16, 16
 SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS = 32, 32
 #: Slots the first pass evaluates at the 216 offsets, of those its blocks gathered (tested one by one).

@@ -130,6 +130,7 @@ def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
     rng = np.random.default_rng(7)
     directions = rng.normal(size=(60_000, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    assert unit_sphere_grid_cover_cos(1) == unit_sphere_grid_cover_cos(2) == -1.0
     for grid in (5, 12, 37, 41):
         pattern = unit_sphere_grid(grid).astype(np.float32).astype(np.float64)
         pattern /= np.linalg.norm(pattern, axis=1, keepdims=True)
