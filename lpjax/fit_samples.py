@@ -435,13 +435,13 @@ def _pass(evaluate, needed, values, complete, fits_second, slice_rows: int):
         return jax.lax.cond(index * slice_rows < total, run, skip)
 
     minima, done, fits = jax.lax.map(one, jnp.arange(slices))
-    rows = order.reshape(-1)
-    # only needed rows take the new values, and the padding (a repeat of the first row, in a slice
-    # that may have been skipped) never does: a row is then written once
-    take = needed[rows] & (jnp.arange(rows.shape[0]) < count)
-    values = values.at[rows].set(jnp.where(take[:, None], minima.reshape(-1, values.shape[1]), values[rows]))
-    complete = complete.at[rows].set(jnp.where(take, done.reshape(-1), complete[rows]))
-    fits_second = fits_second.at[rows].set(jnp.where(take, fits.reshape(-1), fits_second[rows]))
+    # the padding (a repeat of the first row, at the end) is dropped, so each row is written once;
+    # only needed rows take the new values
+    rows = order.reshape(-1)[:count]
+    take = needed[rows]
+    values = values.at[rows].set(jnp.where(take[:, None], minima.reshape(-1, values.shape[1])[:count], values[rows]))
+    complete = complete.at[rows].set(jnp.where(take, done.reshape(-1)[:count], complete[rows]))
+    fits_second = fits_second.at[rows].set(jnp.where(take, fits.reshape(-1)[:count], fits_second[rows]))
     return values, complete, fits_second
 
 

@@ -140,6 +140,32 @@ def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
         assert np.arccos(bound) <= 1.6 * np.arccos(np.min(best)), (grid, np.arccos(bound), np.arccos(np.min(best)))
 
 
+def test_pass_writes_each_needed_row_once_with_padded_slices():
+    """fit_samples._pass on 21 rows in slices of 8 (the last slice padded with a repeat of the
+    first needed row): every needed row gets its evaluated values, every other row keeps its own."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from lpjax import fit_samples
+
+    count = 21
+    needed = np.zeros(count, bool)
+    needed[[0, 3, 4, 9, 20]] = True
+
+    def evaluate(rows):  # row r -> values r + 1000, complete, fits_second
+        return (jnp.broadcast_to((rows + 1000.0).astype(jnp.float32)[:, None], (rows.shape[0], 2)), jnp.ones(rows.shape, bool),
+                jnp.ones(rows.shape, bool))
+
+    values = jnp.asarray(np.arange(count, dtype=np.float32)[:, None].repeat(2, axis=1))
+    zeros = jnp.zeros((count,), bool)
+    for needed_rows in (needed, np.ones(count, bool)):
+        got, complete, fits = fit_samples._pass(evaluate, jnp.asarray(needed_rows), values, zeros, zeros, 8)
+        expected = np.where(needed_rows[:, None], np.arange(count)[:, None] + 1000.0, np.asarray(values))
+        np.testing.assert_array_equal(np.asarray(got), expected)
+        np.testing.assert_array_equal(np.asarray(complete), needed_rows)
+        np.testing.assert_array_equal(np.asarray(fits), needed_rows)
+
+
 def test_pruned_fit_samples_equal_the_full_evaluation():
     check_samples(96, ["doorway"])
 
