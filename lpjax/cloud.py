@@ -58,6 +58,49 @@ def unit_sphere_grid_cover_cos(grid_size: int) -> float:
     return float(max(-1.0, 2.0 * np.cos(np.pi / grid_size) - 1.0 - 1e-5))
 
 
+#: Angular slack [rad] of :func:`unit_sphere_grid_window`: covers the float rounding of the
+#: direction's angles, of the window's bounds and of the float pattern's directions (each < 1e-5).
+GRID_WINDOW_SLACK = 1e-4
+
+
+def unit_sphere_grid_window(direction: Array, half_angle: Array, grid_size: int, rows: int, columns: int):
+    """Indices into :func:`unit_sphere_grid` of a window that holds every grid point within
+    ``half_angle`` of ``direction``: (index (..., 2 rows columns) int32, fits (...) bool).
+
+    direction (..., 3) (any length > 0), half_angle (...) [rad]. ``fits`` False: the cap touches a
+    pole (or the direction is not finite), or needs more than ``rows`` polar rows or ``columns``
+    azimuth columns; the indices are then some grid points. Why it holds: a direction at polar
+    angle t and azimuth f is within a of (T, F) only if |t - T| <= a, and, when a < T < pi - a,
+    |f - F| <= asin(sin a / sin T) (mod 2 pi; the azimuth half-width of a cap clear of the poles).
+    Grid point (j, k), theta_j = j D, phi_k = k D (D = 2 pi / G), is at polar j D, azimuth k D for
+    j D <= pi and, the double cover, at polar 2 pi - j D, azimuth k D + pi otherwise: so the first
+    cover needs the rows j in [(T - a) / D, (T + a) / D], the second the rows G - j of those, each
+    with the columns of its azimuths. Every angle is widened by ``GRID_WINDOW_SLACK``.
+    """
+    step = 2.0 * np.pi / grid_size
+    alpha = half_angle + GRID_WINDOW_SLACK
+    horizontal = jnp.sqrt(direction[..., 0] * direction[..., 0] + direction[..., 1] * direction[..., 1])
+    polar = jnp.arctan2(horizontal, direction[..., 2])  # [0, pi]
+    azimuth = jnp.arctan2(direction[..., 1], direction[..., 0])  # [-pi, pi]
+    clear = ((polar - alpha > GRID_WINDOW_SLACK) & (polar + alpha < np.pi - GRID_WINDOW_SLACK)
+             & (alpha < 0.5 * np.pi) & jnp.all(jnp.isfinite(direction), axis=-1) & jnp.isfinite(alpha))
+    ratio = jnp.sin(jnp.where(clear, alpha, 0.0)) / jnp.where(clear, jnp.sin(polar), 1.0)
+    width = jnp.arcsin(jnp.clip(ratio, 0.0, 1.0)) + GRID_WINDOW_SLACK
+    # the first and last grid row (column) inside each widened interval: the slack keeps them
+    # outside the exact interval's whatever the rounding of the bounds
+    first_row = jnp.ceil((polar - alpha) / step)
+    rows_fit = jnp.floor((polar + alpha) / step) - first_row < rows
+    row = jnp.where(clear, first_row, 0.0).astype(jnp.int32)[..., None] + jnp.arange(rows)  # (..., rows)
+    index, fits = [], clear & rows_fit
+    for cover_rows, shift in ((row, 0.0), (grid_size - row, np.pi)):
+        first_column = jnp.ceil((azimuth - shift - width) / step)
+        fits = fits & (jnp.floor((azimuth - shift + width) / step) - first_column < columns)
+        column = jnp.where(clear, first_column, 0.0).astype(jnp.int32)[..., None] + jnp.arange(columns)
+        cell = (cover_rows % grid_size)[..., :, None] * grid_size + (column % grid_size)[..., None, :]
+        index.append(cell.reshape(cell.shape[:-2] + (rows * columns,)))
+    return jnp.concatenate(index, axis=-1).astype(jnp.int32), fits
+
+
 def sphere_surface_points(centers: Array, radii: Array, grid_size: int) -> Array:
     """Sampled surfaces of spheres: centers (S, 3), radii (S,) -> points (S * grid_size**2, 3)."""
     centers = jnp.asarray(centers)

@@ -63,7 +63,7 @@ from lpjax.barrier import (
     squared_distances,
     sum_of_squares,
 )
-from lpjax.cloud import PointCloud, concatenate
+from lpjax.cloud import PointCloud, concatenate, unit_sphere_grid, unit_sphere_grid_window
 
 SEARCHES = nearest_lib.SEARCHES
 
@@ -81,6 +81,8 @@ WHOLE_STATIC_BLOCKS = 8
 #: Static spheres screened per query (when the static points are spheres on the shared pattern)
 #: on the first pass and on the later ones.
 STATIC_SPHERES, SECOND_STATIC_SPHERES = 2, 3
+#: ... and on the whole-sphere passes (e.g. four walls meet at a crossing).
+WHOLE_STATIC_SPHERES = 4
 #: Queries evaluated at a time: by the light first passes, by the general one, and by the later
 #: passes (few rows). A slice runs a few hundred small XLA operations whatever its size, so large
 #: slices spread that cost; the later passes keep small ones, so that few rows cost little.
@@ -164,10 +166,10 @@ def _norm(x: Array) -> Array:
 CAP_SLACK = 1e-4
 
 
-def _cap_cos(query, rho, base, scale, pattern, cover_cos):
-    """cos of the cap half-angle (C, S) around the direction q - c of each sphere c + r u (u the
+def _cap_half_angle(query, rho, base, scale, pattern, cover_cos):
+    """cos of the cap half-angle, and the half-angle [rad] (each (C, S)), around the direction q - c of each sphere c + r u (u the
     shared ``pattern``) that holds, for every X with |X - q| <= rho, each point of that sphere
-    nearest to X in the straightforward arithmetic (-1: no cap, the whole sphere).
+    nearest to X in the straightforward arithmetic (cos -1 and angle pi: no cap, the whole sphere).
 
     Why: let i be the pattern point nearest in direction to W = X - c, so w . u_i >= cover_cos |u_i|
     (w = W / |W|). The straightforward value v_j = fl|fl(c + r u_j) - X|^2 is within E of
@@ -194,8 +196,13 @@ def _cap_cos(query, rho, base, scale, pattern, cover_cos):
     bound = (1 - unit_error) * cover_cos - slack  # <= w . u_j*
     cos_beta = jnp.clip(jnp.where(bound >= 0, bound / (1 + unit_error), bound / (1 - unit_error)), -1.0, 1.0)
     spread = jnp.arcsin(jnp.clip(rho[:, None] / jnp.where(usable, distance, 1.0), 0.0, 1.0))
-    half_angle = jnp.arccos(cos_beta) + spread
-    return jnp.where(usable & (half_angle < jnp.pi), jnp.cos(half_angle), -1.0)
+    half_angle = jnp.where(usable, jnp.arccos(cos_beta) + spread, jnp.pi)
+    return jnp.where(half_angle < jnp.pi, jnp.cos(half_angle), -1.0), half_angle
+
+
+def _cap_cos(query, rho, base, scale, pattern, cover_cos):
+    """cos of :func:`_cap_half_angle` (C, S) (-1: no cap, the whole sphere)."""
+    return _cap_half_angle(query, rho, base, scale, pattern, cover_cos)[0]
 
 
 def _kept_points(query, anchor, rho, table, slot_mask, base, scale, group_mask, affine: bool, capacity: int,
@@ -325,7 +332,7 @@ def _offset_minima(query: Array, points: Array) -> Array:
     square = diff * diff
     xy = square[:, :, None, :, 0] + square[:, None, :, :, 1]  # (C, 6, 6, K)
     total = xy[:, :, :, None, :] + square[:, None, None, :, :, 2]  # (C, 6, 6, 6, K)
-    return jnp.min(total, axis=-1).reshape(query.shape[0], -1)
+    return jnp.min(total, axis=-1, initial=jnp.inf).reshape(query.shape[0], -1)
 
 
 #: Number of fitting offsets.
@@ -344,11 +351,126 @@ def _rho(query: Array) -> Array:
     return jnp.asarray(rho0, dtype) * (1 + 4 * eps) + 4 * eps * (_norm(query) + rho0)
 
 
+def _checked_minima(query, anchor, rho, minima, static_mask, sphere_mask) -> tuple[Array, Array]:
+    """The minima (C, 216) over some candidates, the masked slots' value applied, and whether they
+    are exact (C,): the inputs are finite and no minimum exceeds the anchor's own value (plus its
+    rounding), so every dropped slot, farther than the anchor from every offset, could not have
+    been nearer."""
+    eps = jnp.finfo(query.dtype).eps
+    anchor_value = _offset_minima(query, anchor[:, None, :])
+    scale = _norm(query) + _norm(anchor) + rho
+    checked = jnp.all(minima <= anchor_value + 8 * eps * (scale * scale)[:, None], axis=-1)
+    has_masked = ~(jnp.all(static_mask) & jnp.all(sphere_mask, axis=-1))
+    minima = jnp.where(has_masked[:, None], jnp.minimum(minima, EMPTY_CLOUD_SQUARED_DISTANCE), minima)
+    finite = jnp.all(jnp.isfinite(query), axis=-1) & jnp.all(jnp.isfinite(anchor), axis=-1)
+    return minima, finite & checked
+
+
+#: Polar rows and azimuth columns of the grid windows (:func:`lpjax.cloud.unit_sphere_grid_window`)
+#: the window pass reads on each sphere, per cover of the (theta, phi) grid.
+WINDOW_ROWS, WINDOW_COLUMNS = 3, 3
+
+
+def _window_batch(query, anchor, static_points, static_mask, pattern, centers, radius, sphere_mask, cover_cos,
+                  static_spheres, grid_size: int, rows: int, columns: int) -> tuple[Array, Array, Array]:
+    """The minima of C queries from windows of the (theta, phi) grid: (minima (C, 216), complete
+    (C,), fits_second (C,) all False). ``pattern`` (M, 3) is :func:`lpjax.cloud.unit_sphere_grid`
+    (``grid_size``) in its own order (the caller checks); the static points are the spheres
+    ``static_spheres`` on it, sphere-major (``static_points`` the stored table).
+
+    On each sphere c + r u that may hold a candidate (the other robots' and the
+    ``STATIC_SPHERES`` nearest static ones; every other is shown to hold none), every point nearest
+    to some fitting offset lies in the cap of :func:`_cap_half_angle` around q - c; a window of
+    ``rows`` x ``columns`` grid cells per cover holds that cap (when it fits), so its points, read
+    as the straightforward evaluation reads them, are the candidates. No screening of the tables."""
+    count = query.shape[0]
+    rho = _rho(query)
+    radius = jnp.broadcast_to(radius, (count,))
+    robot_index, robots_fit = _sphere_windows(query, anchor, rho, centers, radius, sphere_mask, pattern, cover_cos,
+                                              grid_size, rows, columns)
+    robot_points = centers[:, :, None, :] + radius[:, None, None, None] * nearest_lib.gather_rows(pattern, robot_index)
+    robot_points = jnp.where(sphere_mask[:, :, None, None], robot_points, jnp.inf).reshape(count, -1, 3)
+    static_candidates, statics_fit = _static_windows(query, anchor, rho, static_points, static_mask, pattern, cover_cos,
+                                                     static_spheres, grid_size, rows, columns, STATIC_SPHERES)
+    candidates = jnp.concatenate([static_candidates, robot_points], axis=1)
+    minima, checked = _checked_minima(query, anchor, rho, _offset_minima(query, candidates), static_mask, sphere_mask)
+    return minima, checked & robots_fit & statics_fit, jnp.zeros((count,), bool)
+
+
+def _sphere_windows(query, anchor, rho, centers, radius, spheres_mask, pattern, cover_cos, grid_size: int,
+                    rows: int, columns: int):
+    """Grid windows (C, S, n) on spheres c + r u (centers (C, S, 3), radius (C,)) holding every
+    point of each that may be nearest to some offset (the cap of :func:`_cap_half_angle`), and
+    whether each query's windows hold them on every sphere that may hold a candidate (C,)."""
+    relevant, _ = _relevant_spheres(query, anchor, rho, centers, radius)
+    _, half_angle = _cap_half_angle(query, rho, centers, radius, pattern, cover_cos)
+    # the pattern direction of q - c is (q - c) / r: flipped for a negative radius
+    direction = (query[:, None, :] - centers) * jnp.where(radius < 0, -1.0, 1.0).astype(query.dtype)[:, None, None]
+    index, fits = unit_sphere_grid_window(direction, half_angle, grid_size, rows, columns)
+    return index, jnp.all(~(relevant & spheres_mask) | fits, axis=1)
+
+
+def _static_windows(query, anchor, rho, static_points, static_mask, pattern, cover_cos, static_spheres,
+                    grid_size: int, rows: int, columns: int, spheres: int):
+    """The candidates (C, K, 3) of the ``spheres`` static spheres nearest each query, read
+    from the stored table ``static_points`` (sphere-major on ``pattern``) in their grid windows,
+    and whether they hold every candidate of the static points (C,) (every other sphere shown to
+    hold none)."""
+    count = query.shape[0]
+    if static_spheres is None:
+        return jnp.zeros((count, 0, 3), query.dtype), jnp.broadcast_to(~jnp.any(static_mask), (count,))
+    sphere_centers, sphere_radius = static_spheres
+    chosen, others_clear = _static_spheres(query, anchor, rho, sphere_centers, sphere_radius, spheres)
+    index, fits = _sphere_windows(query, anchor, rho, sphere_centers[chosen], jnp.broadcast_to(sphere_radius, (count,)),
+                                  jnp.ones(chosen.shape, bool), pattern, cover_cos, grid_size,
+                                  rows, columns)
+    points = nearest_lib.gather_rows(static_points, chosen[..., None] * pattern.shape[0] + index)
+    return points.reshape(count, -1, 3), fits & others_clear & jnp.all(static_mask)
+
+
+#: Polar rows and azimuth columns of the per-offset windows (:func:`_offset_window_batch`).
+OFFSET_WINDOW_ROWS, OFFSET_WINDOW_COLUMNS = 2, 3
+#: Static spheres the per-offset pass reads (the nearest).
+OFFSET_STATIC_SPHERES = WHOLE_STATIC_SPHERES
+
+
+def _offset_window_batch(query, anchor, static_points, static_mask, pattern, centers, radius, sphere_mask,
+                         cover_cos, static_spheres, grid_size: int, rows: int, columns: int):
+    """As :func:`_window_batch`, but each of the 216 offsets X = fl(q + o) gets its own windows on
+    the other robots' spheres: the cap of :func:`_cap_half_angle` around X - c alone (no spread
+    over the offsets), which stays narrow when q is near or inside another robot's sphere, where
+    one cap for all offsets is most of it. The static spheres keep the query's windows."""
+    count = query.shape[0]
+    rho = _rho(query)
+    radius = jnp.broadcast_to(radius, (count,))
+    sphere_count = centers.shape[1]
+    offsets = jnp.asarray(fit_offsets(), query.dtype)
+    shifted = (query[:, None, :] + offsets).reshape(-1, 3)  # (C 216, 3): fl(q + o), as the direct evaluation
+    repeated = lambda x: jnp.repeat(x, FIT_OFFSETS, axis=0, total_repeat_length=count * FIT_OFFSETS)  # noqa: E731
+    base, scale = repeated(centers), repeated(radius)
+    _, half_angle = _cap_half_angle(shifted, jnp.zeros((count * FIT_OFFSETS,), query.dtype), base, scale, pattern,
+                                    cover_cos)
+    direction = (shifted[:, None, :] - base) * jnp.where(scale < 0, -1.0, 1.0).astype(query.dtype)[:, None, None]
+    index, fits = unit_sphere_grid_window(direction, half_angle, grid_size, rows, columns)  # (C 216, S, n)
+    points = base[:, :, None, :] + scale[:, None, None, None] * nearest_lib.gather_rows(pattern, index)
+    values = sum_of_squares(points - shifted[:, None, None, :])  # (C 216, S, n)
+    values = jnp.where(repeated(sphere_mask)[..., None], values, jnp.inf)
+    robot_minima = jnp.min(values.reshape(count, FIT_OFFSETS, -1), axis=-1, initial=jnp.inf)
+    relevant, _ = _relevant_spheres(query, anchor, rho, centers, radius)
+    robots_fit = jnp.all(~(relevant & sphere_mask) | jnp.all(fits.reshape(count, FIT_OFFSETS, sphere_count), axis=1),
+                         axis=1)
+    static_candidates, statics_fit = _static_windows(query, anchor, rho, static_points, static_mask, pattern, cover_cos,
+                                                     static_spheres, grid_size, WINDOW_ROWS, WINDOW_COLUMNS,
+                                                     OFFSET_STATIC_SPHERES)
+    minima = jnp.minimum(_offset_minima(query, static_candidates), robot_minima)
+    minima, checked = _checked_minima(query, anchor, rho, minima, static_mask, sphere_mask)
+    return minima, checked & robots_fit & statics_fit, jnp.zeros((count,), bool)
+
+
 def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radius, sphere_mask,
                   static_blocks: int, sphere_blocks: int, whole_groups: int = 0,
                   ordered: bool = False, cover_cos=None, static_spheres=None,
-                  static_sphere_count: int = 2, point_capacity: int = 0,
-                  robot_spheres: bool = True) -> tuple[Array, Array, Array]:
+                  static_sphere_count: int = 2, point_capacity: int = 0) -> tuple[Array, Array, Array]:
     """The pruned minima of C queries (tables shared): (minima (C, 216), complete (C,), whether the
     kept blocks fit the second pass's capacities (C,)). ``ordered``: the tables are already in
     :func:`spatial_order` (see :func:`_ordered`) and ``unit`` is (ordered pattern, its order);
@@ -356,26 +478,19 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
     static points are those spheres on ``unit``, sphere-major (then ``static_points`` is the stored
     table in its own order): only the ``static_sphere_count`` nearest are screened.
     ``point_capacity`` > 0: the gathered slots are tested one by one (:func:`_point_candidates`) and
-    at most that many evaluated at the 216 offsets. ``robot_spheres`` False: the spheres
-    (``centers``) are not screened, and a query is decided only if none of them may hold a candidate."""
+    at most that many evaluated at the 216 offsets."""
     if not ordered:
         unit = _ordered_pattern(unit)
         if static_spheres is None:
             static_points, static_mask = _ordered(static_points, static_mask)
     unit, unit_order = unit
     dtype = query.dtype
-    eps = jnp.finfo(dtype).eps
     count = query.shape[0]
     rho = _rho(query)
     if static_spheres is None:
         static_points_kept, static_fits, static_kept = _kept_points(
             query, anchor, rho, static_points, static_mask, jnp.zeros((count, 1, 3), dtype),
             jnp.ones((count,), dtype), jnp.ones((count, 1), bool), False, static_blocks)
-    elif static_sphere_count == 0:  # decided only if no static sphere may hold a candidate
-        relevant, _ = _relevant_spheres(query, anchor, rho, *static_spheres)
-        static_fits = ~jnp.any(relevant, axis=1)
-        static_kept = jnp.zeros((count,), jnp.int32)
-        static_points_kept = jnp.zeros((count, 0, 3), dtype)
     else:  # the nearest static spheres only, as patterns placed on them; points read from the table
         sphere_centers, sphere_radius = static_spheres
         chosen, others_clear = _static_spheres(query, anchor, rho, sphere_centers, sphere_radius, static_sphere_count)
@@ -384,87 +499,61 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
             jnp.broadcast_to(sphere_radius, (count,)), jnp.ones(chosen.shape, bool), True, static_blocks,
             cover_cos=cover_cos, stored=(static_points, unit_order, chosen))
         static_fits = static_fits & others_clear & jnp.all(static_mask)
-    if robot_spheres:
-        sphere_points_kept, sphere_fits, sphere_kept = _kept_points(
-            query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), centers, radius, sphere_mask, True,
-            sphere_blocks, whole_groups, cover_cos)
-        candidates = jnp.concatenate([static_points_kept, sphere_points_kept], axis=1)  # (C, K, 3)
-    else:  # decided only if no other robot's sphere may hold a candidate
-        relevant, _ = _relevant_spheres(query, anchor, rho, centers, radius)
-        sphere_fits = ~jnp.any(relevant & sphere_mask, axis=1)
-        sphere_kept = jnp.zeros((count,), jnp.int32)
-        candidates = static_points_kept
+    sphere_points_kept, sphere_fits, sphere_kept = _kept_points(
+        query, anchor, rho, unit, jnp.ones(unit.shape[:1], bool), centers, radius, sphere_mask, True,
+        sphere_blocks, whole_groups, cover_cos)
+    candidates = jnp.concatenate([static_points_kept, sphere_points_kept], axis=1)  # (C, K, 3)
     points_fit = True
     if point_capacity:
         candidates, points_fit = _point_candidates(query, anchor, rho, candidates, point_capacity)
-    minima = _offset_minima(query, candidates)
-    # exact whatever the anchor: every dropped slot is farther than the anchor from every offset
-    anchor_value = _offset_minima(query, anchor[:, None, :])
-    scale = _norm(query) + _norm(anchor) + rho
-    checked = jnp.all(minima <= anchor_value + 8 * eps * (scale * scale)[:, None], axis=-1)
-    has_masked = ~(jnp.all(static_mask) & jnp.all(sphere_mask, axis=-1))
-    minima = jnp.where(has_masked[:, None], jnp.minimum(minima, EMPTY_CLOUD_SQUARED_DISTANCE), minima)
-    finite = jnp.all(jnp.isfinite(query), axis=-1) & jnp.all(jnp.isfinite(anchor), axis=-1)
-    complete = finite & checked & static_fits & sphere_fits & points_fit
+    minima, checked = _checked_minima(query, anchor, rho, _offset_minima(query, candidates), static_mask, sphere_mask)
+    complete = checked & static_fits & sphere_fits & points_fit
     # a pass with more blocks keeps the same blocks: it can decide the query only if they fit
     fits_second = (static_kept <= SECOND_STATIC_BLOCKS) & (sphere_kept <= SECOND_SPHERE_BLOCKS)
     return minima, complete, fits_second
 
 
-def _pass(evaluate, needed, values, complete, fits_second, slice_rows: int):
-    """One pass of the pruning over the ``needed`` rows (C,) only: the rows are put first (stable
-    order), cut into slices of ``slice_rows``, and ``evaluate(rows)`` -> (minima, complete,
-    fits_second) runs for the slices that hold a needed row (``lax.cond`` skips the others, so a
-    pass costs about its number of needed rows). Returns the updated (values, complete, fits_second)."""
-    count = needed.shape[0]
-    slices = -(-count // slice_rows)
-    order = jnp.argsort(~needed, stable=True)
-    order = jnp.concatenate([order, jnp.broadcast_to(order[:1], (slices * slice_rows - count,))]).reshape(slices, -1)
-    total = jnp.sum(needed)
+def _undecided_passes(passes, values, complete, slice_rows: int):
+    """The later passes, over the undecided rows only: those rows are put first (stable order) and
+    taken ``slice_rows`` at a time (a loop of as many slices as they fill, so the decided rows
+    cost nothing); in each slice the ``passes`` run in turn, each ``(evaluate(rows) -> (minima,
+    complete, fits_second), needed(complete, fits_second, rows) -> (slice_rows,) bool)`` only if
+    one of its rows needs it (``lax.cond``); a row takes the minima of the pass that decides it,
+    and the fits_second of the last pass it needed. values (C,
+    216), complete (C,): the window pass's. Returns the updated (values, complete)."""
+    count = complete.shape[0]
+    # undecided first; the padding is an index past the end: read as the last row, never written
+    order = jnp.concatenate([jnp.argsort(complete, stable=True).astype(jnp.int32),
+                             jnp.full((slice_rows,), count, jnp.int32)])
+    slices = (count - jnp.sum(complete, dtype=jnp.int32) + slice_rows - 1) // slice_rows
 
-    def one(index):
-        rows = order[index]
+    def one_slice(index, carry):
+        values, complete = carry
+        rows = jax.lax.dynamic_slice(order, (index * slice_rows,), (slice_rows,))
+        real = rows < count
+        safe = jnp.minimum(rows, count - 1)
+        state = (values[safe], complete[safe], jnp.zeros((slice_rows,), bool))
+        for evaluate, needed in passes:
+            need = needed(state[1], state[2], safe) & real
 
-        def run():
-            return evaluate(rows)
+            def run(state=state, need=need, evaluate=evaluate):
+                minima, done, fits = evaluate(safe)
+                take = need & done  # a row keeps its values unless this pass decided it
+                return (jnp.where(take[:, None], minima, state[0]), state[1] | take, jnp.where(need, fits, state[2]))
 
-        def skip():
-            return (jnp.zeros((slice_rows,) + values.shape[1:], values.dtype), jnp.zeros((slice_rows,), bool),
-                    jnp.zeros((slice_rows,), bool))
+            state = jax.lax.cond(jnp.any(need), run, lambda state=state: state)
+        return (values.at[rows].set(state[0], mode="drop"), complete.at[rows].set(state[1], mode="drop"))
 
-        return jax.lax.cond(index * slice_rows < total, run, skip)
-
-    minima, done, fits = jax.lax.map(one, jnp.arange(slices))
-    # the padding (a repeat of the first row, at the end) is dropped, so each row is written once;
-    # only needed rows take the new values
-    rows = order.reshape(-1)[:count]
-    take = needed[rows]
-    values = values.at[rows].set(jnp.where(take[:, None], minima.reshape(-1, values.shape[1])[:count], values[rows]))
-    complete = complete.at[rows].set(jnp.where(take, done.reshape(-1)[:count], complete[rows]))
-    fits_second = fits_second.at[rows].set(jnp.where(take, fits.reshape(-1)[:count], fits_second[rows]))
-    return values, complete, fits_second
+    return jax.lax.fori_loop(0, slices, one_slice, (values, complete))
 
 
-def routes(query, anchor, centers, radius, sphere_mask, pattern, cover_cos=None, static_spheres=None):
-    """Which first pass each of C queries takes (each (C,) bool; none: the general first pass):
-
-    - deep: inside another robot's sphere so deep that its cap (:func:`_cap_cos`) is most of the
-      sphere (more blocks than the second pass gathers): straight to whole spheres;
-    - robots_only: no static sphere may hold a candidate (:func:`_relevant_spheres`): only the
-      other robots' spheres are screened;
-    - one_static_only: one static sphere and no other robot's sphere may: only that sphere is.
-
-    query, anchor (C, 3); centers (C, S, 3), radius (C,), sphere_mask (C, S): the other robots'
-    spheres; pattern (M, 3); static_spheres: (centres (S', 3), radius ()) or None (a static table:
-    the general pass)."""
-    rho = _rho(query)
-    cap = _cap_cos(query, rho, centers, radius, pattern, -1.0 if cover_cos is None else cover_cos)
-    deep = jnp.any(sphere_mask & (cap < DEEP_CAP_COS), axis=1)
-    if static_spheres is None:
-        return deep, jnp.zeros_like(deep), jnp.zeros_like(deep)
-    robot_relevant = jnp.any(_relevant_spheres(query, anchor, rho, centers, radius)[0] & sphere_mask, axis=1)
-    static_relevant = jnp.sum(_relevant_spheres(query, anchor, rho, *static_spheres)[0], axis=1)
-    return deep, ~deep & (static_relevant == 0), ~deep & ~robot_relevant & (static_relevant == 1)
+def routes(query, centers, radius, sphere_mask, pattern, cover_cos=None):
+    """Which of C queries (C,) bool are *deep*: inside another robot's sphere so deep that its cap
+    (:func:`_cap_cos`) is most of the sphere (more blocks than the second pass gathers); they go
+    straight to the whole spheres. query (C, 3); centers (C, S, 3), radius (C,), sphere_mask (C, S):
+    the other robots' spheres; pattern (M, 3)."""
+    cap = _cap_cos(query, _rho(query), centers, radius, pattern, -1.0 if cover_cos is None else cover_cos)
+    return jnp.any(sphere_mask & (cap < DEEP_CAP_COS), axis=1)
 
 
 @jax.custom_batching.custom_vmap
@@ -492,48 +581,65 @@ def _rule(axis_size, in_batched, *args):
     static_spheres = (static_centers, static_radius) if on_spheres else None
     static_points, static_mask = args[2:4] if on_spheres else _ordered(*args[2:4])
 
-    def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0,
-               robot_spheres=True):
+    def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0):
         def evaluate(rows):
             q, a, c, r, m = (x[rows] for x in (query, anchor, centers, radius, sphere_mask))
             return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
                                  whole_groups, ordered=True, cover_cos=cover_cos, static_spheres=static_spheres,
-                                 static_sphere_count=static_sphere_count, point_capacity=point_capacity,
-                                 robot_spheres=robot_spheres)
+                                 static_sphere_count=static_sphere_count, point_capacity=point_capacity)
         return evaluate
 
-    deep, robots_only, one_static_only = routes(query, anchor, centers, radius, sphere_mask, pattern, cover_cos,
-                                                static_spheres)
+    deep = routes(query, centers, radius, sphere_mask, pattern, cover_cos)
     values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
-    complete, fits_second = jnp.zeros((axis_size,), bool), jnp.zeros((axis_size,), bool)
-    # the first pass; the undecided again with more blocks (only those whose kept blocks fit them:
-    # the test, and so the kept blocks, are the same); then with every sphere whole (lpjax.rollout
-    # passes only the other robots' spheres). Every pass gives the exact minima of the rows it decides
-    for evaluate, needed, slice_rows in (
-            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, 0, FIRST_POINTS), lambda: robots_only, LIGHT_ROWS_PER_SLICE),
-            (pruned(STATIC_BLOCKS, 0, 0, 1, FIRST_POINTS, robot_spheres=False), lambda: one_static_only,
-             LIGHT_ROWS_PER_SLICE),
-            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS), lambda: ~complete & ~deep,
-             FIRST_ROWS_PER_SLICE),
-            (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
-             lambda: ~complete & fits_second & ~deep, ROWS_PER_SLICE),
-            (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete,
-             ROWS_PER_SLICE),
-            (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], SECOND_STATIC_SPHERES), lambda: ~complete,
-             ROWS_PER_SLICE)):
-        values, complete, fits_second = _pass(evaluate, needed(), values, complete, fits_second, slice_rows)
-    # the straightforward evaluation a few queries at a time (its (216, N) distances are large). Only
-    # the per-query operands are mapped over: the shared tables broadcast to the batch would be
-    # materialized as the cond's operands on every call, taken or not (about 25 MB for 256 queries)
+    complete = jnp.zeros((axis_size,), bool)
+    operands = (query, anchor, centers, radius, sphere_mask)
+    grid_size = int(round(pattern.shape[0] ** 0.5))
+    # the window passes need the pattern to be the (theta, phi) grid, in its own order, and the
+    # static points to be spheres on it (or none)
+    windows = (cover_cos is not None and grid_size * grid_size == pattern.shape[0]
+               and (on_spheres or static_centers.shape[0] == 0))
+    window_passes = ()
+    if windows:
+        is_grid = jnp.all(pattern == jnp.asarray(unit_sphere_grid(grid_size), pattern.dtype))
+
+        def windowed(batch, window_batch, rows, columns):
+            q, a, c, r, m = batch
+            minima, done, fits = window_batch(q, a, static_points, static_mask, pattern, c, r, m, cover_cos,
+                                              static_spheres, grid_size, rows, columns)
+            return minima, done & is_grid, fits
+
+        # the query's windows, on every row at once (nearly every row is decided there)
+        values, complete, _ = windowed(operands, _window_batch, WINDOW_ROWS, WINDOW_COLUMNS)
+        window_passes = ((lambda rows: windowed(tuple(x[rows] for x in operands), _offset_window_batch,
+                                                OFFSET_WINDOW_ROWS, OFFSET_WINDOW_COLUMNS),
+                          lambda done, fits, rows: ~done),)
+    # then, for the undecided: the per-offset windows; the block passes (when the windows do not
+    # hold the static points): the first pass, the undecided again with more blocks (only those
+    # whose kept blocks fit them: the test, and so the kept blocks, are the same); then every
+    # sphere whole (lpjax.rollout passes only the other robots' spheres). Every pass gives the
+    # exact minima of the rows it decides
+    block_passes = () if (windows and on_spheres) else (
+        (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS),
+         lambda done, fits, rows: ~done & ~deep[rows]),
+        (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
+         lambda done, fits, rows: ~done & fits & ~deep[rows]))
+    passes = window_passes + block_passes + (
+        (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_STATIC_SPHERES), lambda done, fits, rows: ~done),
+        (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_STATIC_SPHERES), lambda done, fits, rows: ~done))
+    # and for any row still undecided, the straightforward evaluation, a few rows at a time (its
+    # (216, N) distances are large)
     shared = args[2:5]
 
-    def fallback():
+    def straightforward(rows):
         def one(row):
             q, a, c, r, m = row
             return _direct(q, a, *shared, c, r, m)
-        return jax.lax.map(one, (query, anchor, centers, radius, sphere_mask), batch_size=DIRECT_ROWS)
+        minima = jax.lax.map(one, tuple(x[rows] for x in operands), batch_size=DIRECT_ROWS)
+        return minima, jnp.ones(rows.shape, bool), jnp.zeros(rows.shape, bool)
 
-    return jax.lax.cond(jnp.all(complete), lambda: values, fallback), True
+    passes = passes + ((straightforward, lambda done, fits, rows: ~done),)
+    values, _ = _undecided_passes(passes, values, complete, ROWS_PER_SLICE)
+    return values, True
 
 
 def fit_minima(query: Array, anchor: Array, static_points: Array, static_mask: Array, unit: Array, centers: Array,

@@ -1,6 +1,6 @@
 """The pruned quadratic-fit samples (lpjax.fit_samples, ``sim.nearest=matmul``) equal the
 straightforward 216 x cloud evaluation bit for bit: on random queries near the doorway and
-intersection clouds (first pass, second pass, whole spheres, batch fallback), under vmap and jit, and in
+intersection clouds (window pass, first pass, second pass, whole spheres, batch fallback), under vmap and jit, and in
 ``fidelity=reference`` rollouts. Run in a fresh process with FMA contraction off
 (``xla_cpu_max_isa=AVX``), as tests/test_speed.py explains: with it on, XLA may contract
 (x^2 + y^2) + z^2 or c + r u into FMAs in one program and not in the other."""
@@ -76,9 +76,12 @@ SAMPLES_SCRIPT = textwrap.dedent("""
                 query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
                 views, radius, others, fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
                 cover_cos=cap)[1])
-        deep, robots_only, one_static_only = (np.asarray(x) for x in fit_samples.routes(
-            query, anchors, views, radius, others, scenario.robot_sphere_unit, cover_cos,
-            (scenario.static_sphere_centers, scenario.static_sphere_radius)))
+        deep = np.asarray(fit_samples.routes(query, views, radius, others, scenario.robot_sphere_unit, cover_cos))
+        grid = int(round(scenario.robot_sphere_unit.shape[0] ** 0.5))
+        window_complete = np.asarray(fit_samples._window_batch(
+            query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
+            views, radius, others, cover_cos, (scenario.static_sphere_centers, scenario.static_sphere_radius), grid,
+            fit_samples.WINDOW_ROWS, fit_samples.WINDOW_COLUMNS)[1])
         no_shift = jnp.zeros((count, 3), jnp.float32)
         # a mixed batch (second pass for the undecided), an all-decided one (first pass only), one
         # whose anchors are 5 m off (the check rejects them: the whole batch falls back)
@@ -97,8 +100,8 @@ SAMPLES_SCRIPT = textwrap.dedent("""
         np.testing.assert_array_equal(np.asarray(one - 0.1 ** 2), np.asarray(full_batch(*args)[2][0]))
         report[name] = {"first_pass_complete": int(complete.sum()), "second_pass_complete": int(np.sum(second["cap"])),
                         "second_pass_complete_without_cap": int(np.sum(second["no_cap"])),
-                        "deep": int(deep.sum()), "robots_only": int(robots_only.sum()),
-                        "one_static_only": int(one_static_only.sum()), "queries": count}
+                        "deep": int(deep.sum()), "window_complete": int(window_complete.sum()),
+                        "queries": count}
     print(json.dumps(report))
 """)
 
@@ -108,6 +111,7 @@ def check_samples(count, scenarios):
                             text=True, env=ENV, timeout=900, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads(result.stdout.strip().splitlines()[-1])
+    print(report)
     for name, row in report.items():
         # every pass was exercised: some queries decided on the first pass, some on the second (more
         # blocks), the others only with whole spheres
@@ -115,9 +119,10 @@ def check_samples(count, scenarios):
         # the cap test decides queries the block test alone cannot (a robot inside another's sphere),
         # and some queries are deep enough to go straight to whole spheres
         assert row["second_pass_complete_without_cap"] < row["second_pass_complete"], (name, row)
-        # every first pass has rows (the static points as spheres)
-        for route in ("deep", "robots_only", "one_static_only"):
-            assert 0 < row[route] < row["queries"], (name, row)
+        # the window pass (the static points as spheres) decides some queries, not all; some are
+        # deep enough to skip the block passes for whole spheres
+        assert 0 < row["window_complete"] < row["queries"], (name, row)
+        assert 0 < row["deep"] < row["queries"], (name, row)
 
 
 def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
@@ -140,30 +145,72 @@ def test_unit_sphere_grid_cover_bound_holds_and_is_tight():
         assert np.arccos(bound) <= 1.6 * np.arccos(np.min(best)), (grid, np.arccos(bound), np.arccos(np.min(best)))
 
 
-def test_pass_writes_each_needed_row_once_with_padded_slices():
-    """fit_samples._pass on 21 rows in slices of 8 (the last slice padded with a repeat of the
-    first needed row): every needed row gets its evaluated values, every other row keeps its own."""
+def test_undecided_passes_run_in_turn_on_the_undecided_rows_only():
+    """fit_samples._undecided_passes on 21 rows in slices of 8: the decided rows keep their values;
+    each undecided row gets the values of the first pass that decides it; a pass runs on a row
+    only while the row is undecided (and, for the second, its first pass said it fits); the
+    padding of the last slice writes nothing."""
     import jax.numpy as jnp
     import numpy as np
 
     from lpjax import fit_samples
 
     count = 21
-    needed = np.zeros(count, bool)
-    needed[[0, 3, 4, 9, 20]] = True
+    first_decides = np.zeros(count, bool)
+    first_decides[[3, 9]] = True
 
-    def evaluate(rows):  # row r -> values r + 1000, complete, fits_second
-        return (jnp.broadcast_to((rows + 1000.0).astype(jnp.float32)[:, None], (rows.shape[0], 2)), jnp.ones(rows.shape, bool),
-                jnp.ones(rows.shape, bool))
+    def first(rows):  # decides rows 3 and 9 (values r + 1000); says rows 4 and 20 fit the second
+        return (jnp.broadcast_to((rows + 1000.0).astype(jnp.float32)[:, None], (rows.shape[0], 2)),
+                jnp.asarray(first_decides)[rows], (rows == 4) | (rows == 20))
 
+    def second(rows):  # decides every row it is run on (values r + 2000)
+        return (jnp.broadcast_to((rows + 2000.0).astype(jnp.float32)[:, None], (rows.shape[0], 2)),
+                jnp.ones(rows.shape, bool), jnp.zeros(rows.shape, bool))
+
+    passes = ((first, lambda done, fits, rows: ~done), (second, lambda done, fits, rows: ~done & fits))
     values = jnp.asarray(np.arange(count, dtype=np.float32)[:, None].repeat(2, axis=1))
-    zeros = jnp.zeros((count,), bool)
-    for needed_rows in (needed, np.ones(count, bool)):
-        got, complete, fits = fit_samples._pass(evaluate, jnp.asarray(needed_rows), values, zeros, zeros, 8)
-        expected = np.where(needed_rows[:, None], np.arange(count)[:, None] + 1000.0, np.asarray(values))
-        np.testing.assert_array_equal(np.asarray(got), expected)
-        np.testing.assert_array_equal(np.asarray(complete), needed_rows)
-        np.testing.assert_array_equal(np.asarray(fits), needed_rows)
+    for undecided in ([0, 3, 4, 9, 20], list(range(count)), []):
+        decided = np.ones(count, bool)
+        decided[undecided] = False
+        got, complete = fit_samples._undecided_passes(passes, values, jnp.asarray(decided), 8)
+        rows = np.arange(count)
+        expected = np.where(decided, rows, np.where(first_decides, rows + 1000.0,
+                                                    np.where((rows == 4) | (rows == 20), rows + 2000.0, rows)))
+        np.testing.assert_array_equal(np.asarray(got), np.repeat(expected[:, None], 2, axis=1))
+        np.testing.assert_array_equal(np.asarray(complete), decided | first_decides | (rows == 4) | (rows == 20))
+
+
+def test_grid_windows_hold_every_grid_point_of_the_cap():
+    """lpjax.cloud.unit_sphere_grid_window against brute force: for random directions (half near
+    the equator, as in planar scenarios) and half-angles, every grid point (its float32 direction)
+    within the half-angle is in the window whenever the window says it fits; and it fits for most
+    small caps clear of the poles."""
+    import jax.numpy as jnp
+    import numpy as np
+
+    from lpjax.cloud import unit_sphere_grid, unit_sphere_grid_window
+
+    rng = np.random.default_rng(11)
+    for grid, rows, columns in ((37, 4, 5), (37, 3, 3), (12, 2, 3), (41, 5, 6)):
+        pattern = unit_sphere_grid(grid).astype(np.float32).astype(np.float64)
+        pattern /= np.linalg.norm(pattern, axis=1, keepdims=True)
+        count = 6000
+        direction = rng.normal(size=(count, 3)) * rng.uniform(0.01, 2.0, size=(count, 1))
+        direction[: count // 2, 2] *= rng.uniform(0.0, 0.2, size=count // 2)
+        half_angle = rng.uniform(0.0, 0.5, size=count)
+        index, fits = (np.asarray(x) for x in unit_sphere_grid_window(
+            jnp.asarray(direction, jnp.float32), jnp.asarray(half_angle, jnp.float32), grid, rows, columns))
+        unit = direction / np.linalg.norm(direction, axis=1, keepdims=True)
+        angle = np.arccos(np.clip(unit @ pattern.T, -1.0, 1.0))
+        inside = angle <= half_angle[:, None]
+        in_window = np.zeros_like(inside)
+        np.put_along_axis(in_window, index, True, axis=1)
+        missed = inside & ~in_window & fits[:, None]
+        assert not missed.any(), (grid, rows, columns, np.argwhere(missed)[:5])
+        assert np.all((index >= 0) & (index < grid * grid))
+        # not vacuous: many windows fit and hold grid points of their caps
+        small = (half_angle < 0.1) & (np.abs(unit[:, 2]) < 0.5)
+        assert fits[small].mean() > 0.9 and inside[fits].sum() > fits.sum() > count // 10, (grid, fits[small].mean())
 
 
 def test_pruned_fit_samples_equal_the_full_evaluation():
