@@ -34,6 +34,7 @@ WORKLOADS: dict[str, list[str]] = {
     "doorway": ["scenario=doorway", "controller=livepoint", "fidelity=paper"],
     "doorway-reference": ["scenario=doorway", "controller=livepoint", "fidelity=reference"],
     "intersection": ["scenario=intersection", "controller=livepoint", "fidelity=paper"],
+    "intersection-reference": ["scenario=intersection", "controller=livepoint", "fidelity=reference"],
     "forest": ["scenario=forest", "controller=livepoint", "fidelity=paper"],
     "crowd": ["scenario=crowd", "controller=livepoint", "fidelity=paper"],  # 8 robots swap across a circle
     "doorway-mpc": ["scenario=doorway", "controller=mpc_cbf", "fidelity=paper"],

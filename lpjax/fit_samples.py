@@ -35,16 +35,24 @@ each query only blocks of cloud slots that may hold such a point are kept:
    <= the anchor's own value (plus the anchor's rounding), which makes it exact whatever the anchor.
 
 A query is *complete* when no part kept more blocks (or slots) than it may gather, the check holds
-and the inputs are finite. The passes (:func:`routes` picks each query's first): a light first
-pass over the other robots' spheres only, or over one static sphere only, when the others provably
-hold no candidate; the general first pass (16 + 16 blocks); the undecided whose kept blocks fit
-twice as many, again with 32 + 32; then every sphere whole (queries deep in another robot's
-sphere, whose cap is most of it, go there directly), first with few static blocks, then with 32.
-Each pass runs only on the rows it needs: they are sorted first, cut into slices (of
-``LIGHT_ROWS_PER_SLICE``, ``FIRST_ROWS_PER_SLICE`` or ``ROWS_PER_SLICE`` rows), and a
-``lax.cond`` skips the slices without one. If any query is still
-incomplete, the whole batch takes the straightforward evaluation (``lax.cond``), so the result
-never differs.
+and the inputs are finite.
+
+Grid windows. When the pattern is the released code's (theta, phi) grid and the static points are
+spheres on it (or there are none), a cap is a few grid rows and columns: every point of a sphere
+nearest to some offset lies in the cap around q - c, and :func:`lpjax.cloud.unit_sphere_grid_window`
+gives the grid cells that hold it (3 x 3 per cover of the grid). The *window pass* reads those
+cells on the other robots' spheres and the ``STATIC_SPHERES`` nearest static ones, with no
+screening, for the whole batch at once; it decides nearly every query (about 94 % of a
+doorway-reference rollout's). A query near or inside another robot's sphere, whose one cap for
+all offsets is wide, gets per-offset windows there (each offset's cap around X - c alone).
+
+The passes for the undecided (:func:`_undecided_passes`: a loop over slices of
+``ROWS_PER_SLICE`` undecided rows, so decided rows cost nothing; in a slice a pass runs only if
+one of its rows needs it): the per-offset windows; without grid windows, the block passes: the
+first (16 + 16 blocks), then those whose kept blocks fit twice as many, again with 32 + 32; then
+every sphere whole (queries deep in another robot's sphere, whose cap is most of it, skip the block
+passes), first with few static blocks, then with 32; then, for any row still undecided, the
+straightforward evaluation of that row, so the result never differs.
 As in :mod:`lpjax.nearest`, under a second, outer ``vmap`` the conditions become selects.
 """
 
@@ -83,10 +91,9 @@ WHOLE_STATIC_BLOCKS = 8
 STATIC_SPHERES, SECOND_STATIC_SPHERES = 2, 3
 #: ... and on the whole-sphere passes (e.g. four walls meet at a crossing).
 WHOLE_STATIC_SPHERES = 4
-#: Queries evaluated at a time: by the light first passes, by the general one, and by the later
-#: passes (few rows). A slice runs a few hundred small XLA operations whatever its size, so large
-#: slices spread that cost; the later passes keep small ones, so that few rows cost little.
-LIGHT_ROWS_PER_SLICE, FIRST_ROWS_PER_SLICE, ROWS_PER_SLICE = 64, 32, 16
+#: Undecided queries the later passes evaluate at a time. A slice runs a few hundred small XLA
+#: operations whatever its size; the undecided are few, so small slices make few rows cost little.
+ROWS_PER_SLICE = 16
 #: Queries the straightforward fallback evaluates at a time (its (216, N) distances are large).
 DIRECT_ROWS = 8
 #: Rounding margin of the block test, in units of eps times the squared scale.
@@ -608,11 +615,19 @@ def _rule(axis_size, in_batched, *args):
                                               static_spheres, grid_size, rows, columns)
             return minima, done & is_grid, fits
 
-        # the query's windows, on every row at once (nearly every row is decided there)
-        values, complete, _ = windowed(operands, _window_batch, WINDOW_ROWS, WINDOW_COLUMNS)
+        # the query's windows, on every row at once (nearly every row is decided there); static
+        # points that are not spheres on the pattern: only if there are none
+        def window_pass():
+            return windowed(operands, _window_batch, WINDOW_ROWS, WINDOW_COLUMNS)[:2]
+
+        windows_hold_statics = True if on_spheres else ~jnp.any(static_mask)
+        if on_spheres:
+            values, complete = window_pass()
+        else:
+            values, complete = jax.lax.cond(windows_hold_statics, window_pass, lambda: (values, complete))
         window_passes = ((lambda rows: windowed(tuple(x[rows] for x in operands), _offset_window_batch,
                                                 OFFSET_WINDOW_ROWS, OFFSET_WINDOW_COLUMNS),
-                          lambda done, fits, rows: ~done),)
+                          lambda done, fits, rows: ~done & windows_hold_statics),)
     # then, for the undecided: the per-offset windows; the block passes (when the windows do not
     # hold the static points): the first pass, the undecided again with more blocks (only those
     # whose kept blocks fit them: the test, and so the kept blocks, are the same); then every

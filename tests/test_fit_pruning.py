@@ -20,6 +20,7 @@ SAMPLES_SCRIPT = textwrap.dedent("""
     import json, sys
     import numpy as np, jax, jax.numpy as jnp
     from lpjax import barrier, fit_samples, sweep
+    from lpjax.cloud import PointCloud
     from lpjax.config import scenario_from_config
     from lpjax.rollout import perceived_cloud, perceived_nearest
 
@@ -94,6 +95,25 @@ SAMPLES_SCRIPT = textwrap.dedent("""
             for pruned_batch in pruned_batches:
                 for e, g in zip(expected, pruned_batch(*batch, shift)):
                     np.testing.assert_array_equal(np.asarray(g), np.asarray(e))
+        # no static points (as in the crowd scenario): the windows hold every candidate, with the
+        # static table masked out and no sphere structure given
+        empty = scenario._replace(static_cloud=PointCloud(scenario.static_cloud.points,
+                                                          jnp.zeros_like(scenario.static_cloud.mask)),
+                                  static_sphere_centers=None, static_sphere_radius=None)
+
+        def empty_full(q, v, p, r, rb):
+            cloud = perceived_cloud(rb, v, p, empty, r)
+            return jax.vmap(lambda x: barrier.barrier_value(x, cloud, 0.1))(q + jnp.asarray(barrier.fit_offsets(), q.dtype))
+
+        def empty_pruned(q, v, p, r, rb):
+            point, _, _ = perceived_nearest(rb, q, v, p, empty, r)
+            others = p & (jnp.arange(k) != rb)
+            return fit_samples.fit_minima(q, point, empty.static_cloud.points, empty.static_cloud.mask,
+                                          empty.robot_sphere_unit, v, r, others,
+                                          cover_cos=empty.robot_sphere_cover_cos) - 0.1 ** 2
+
+        np.testing.assert_array_equal(np.asarray(jax.jit(jax.vmap(empty_pruned))(*args)),
+                                      np.asarray(jax.jit(jax.vmap(empty_full))(*args)))
         # unbatched: the straightforward evaluation
         one = fit_samples.fit_minima(query[0], anchors[0], scenario.static_cloud.points, scenario.static_cloud.mask,
                                      scenario.robot_sphere_unit, views[0], radius[0], others[0])
@@ -223,6 +243,7 @@ def test_pruned_fit_samples_equal_the_full_evaluation_more_queries_and_scenarios
 
 
 ROLLOUT_SCRIPT = textwrap.dedent("""
+    import sys
     import numpy as np, pandas as pd, jax
     from lpjax import batching, sweep
     from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
@@ -237,14 +258,26 @@ ROLLOUT_SCRIPT = textwrap.dedent("""
         metrics, _ = batching.simulate_chunk(seeds, np.full(runs, 0.02), np.arange(runs) == 0, scenario, params, config)
         return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.control_dt))
 
-    base = ["scenario=doorway", "fidelity=reference", "sim.steps=160"]  # collisions from step ~116: overlapping robots
+    base = sys.argv[1:] + ["fidelity=reference"]
     direct, fast = rows(base + ["sim.nearest=direct", "sim.early_exit=false"]), rows(base + ["sim.nearest=matmul"])
     pd.testing.assert_frame_equal(direct, fast, check_exact=True)
-    assert (direct.status == "collision").any(), direct.status.value_counts()
+    if "scenario=doorway" in base:  # the robots overlap after their collision
+        assert (direct.status == "collision").any(), direct.status.value_counts()
 """)
 
 
-def test_reference_rollout_rows_equal_the_straightforward_fit():
-    result = subprocess.run([sys.executable, "-c", ROLLOUT_SCRIPT], capture_output=True, text=True, env=ENV,
-                            timeout=900, check=False)
+def check_rollout(*overrides):
+    result = subprocess.run([sys.executable, "-c", ROLLOUT_SCRIPT, *overrides], capture_output=True, text=True,
+                            env=ENV, timeout=1200, check=False)
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_reference_rollout_rows_equal_the_straightforward_fit():
+    check_rollout("scenario=doorway", "sim.steps=160")  # collisions from step ~116: overlapping robots
+
+
+@pytest.mark.slow
+def test_reference_rollout_rows_equal_the_straightforward_fit_crowd_and_intersection():
+    # 8 robots and no static points (the windows alone); a crossing where four walls are near
+    check_rollout("scenario=crowd", "sim.steps=160")
+    check_rollout("scenario=intersection", "sim.steps=200")
