@@ -174,9 +174,10 @@ CAP_SLACK = 1e-4
 
 
 def _cap_half_angle(query, rho, base, scale, pattern, cover_cos):
-    """cos of the cap half-angle, and the half-angle [rad] (each (C, S)), around the direction q - c of each sphere c + r u (u the
-    shared ``pattern``) that holds, for every X with |X - q| <= rho, each point of that sphere
-    nearest to X in the straightforward arithmetic (cos -1 and angle pi: no cap, the whole sphere).
+    """cos of the cap half-angle, and the half-angle [rad] (each (C, S)), around the direction
+    q - c of each sphere c + r u (u the shared ``pattern``) that holds, for every X with
+    |X - q| <= rho, each point of that sphere nearest to X in the straightforward arithmetic
+    (cos -1 and angle pi: no cap, the whole sphere).
 
     Why: let i be the pattern point nearest in direction to W = X - c, so w . u_i >= cover_cos |u_i|
     (w = W / |W|). The straightforward value v_j = fl|fl(c + r u_j) - X|^2 is within E of

@@ -103,7 +103,8 @@ SAMPLES_SCRIPT = textwrap.dedent("""
 
         def empty_full(q, v, p, r, rb):
             cloud = perceived_cloud(rb, v, p, empty, r)
-            return jax.vmap(lambda x: barrier.barrier_value(x, cloud, 0.1))(q + jnp.asarray(barrier.fit_offsets(), q.dtype))
+            offsets = jnp.asarray(barrier.fit_offsets(), q.dtype)
+            return jax.vmap(lambda x: barrier.barrier_value(x, cloud, 0.1))(q + offsets)
 
         def empty_pruned(q, v, p, r, rb):
             point, _, _ = perceived_nearest(rb, q, v, p, empty, r)
