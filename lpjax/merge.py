@@ -104,13 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     except MergeError as error:
         print(f"lpjax.merge: error: {error}", file=sys.stderr)
         return 2
-    from lpjax.sweep import format_summary
+    from lpjax.sweep import failure_lines, format_summary
 
     print(format_summary(result["summary"]))
-    failures = int(result["summary"].numerical_failure.sum())
     print(f"\n{len(result['runs'])} runs from {len(args.shards)} shard(s); results in {args.out}")
-    if failures:
-        print(f"{failures} run(s) ended in numerical failure (status numerical_failure)")
+    for line in failure_lines(result["summary"]):
+        print(line)
     return 0
 
 

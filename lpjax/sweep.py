@@ -416,10 +416,18 @@ def report(result) -> str:
              f"{len(result['runs'])} runs in {meta['wall_s']:.1f} s; results in {result['output_dir']}"]
     if meta["chunks_reused"]:
         lines.append(f"resumed: {meta['chunks_reused']} finished chunk(s) reused, {meta['chunks_computed']} computed")
-    failures = int(summary.numerical_failure.sum())
-    if failures:
-        lines.append(f"{failures} run(s) ended in numerical failure (status numerical_failure)")
-    return "\n".join(lines)
+    return "\n".join(lines + failure_lines(summary))
+
+
+def failure_lines(summary) -> list[str]:
+    """One line per kind of failed run in ``summary`` (numerical failures, MPNet planning failures):
+    such runs are never counted as successes, and are said so after the table."""
+    lines = []
+    for status, what in (("numerical_failure", "numerical failure"), ("planning_failure", "planning failure")):
+        count = int(summary[status].sum()) if status in summary else 0
+        if count:
+            lines.append(f"{count} run(s) ended in {what} (status {status})")
+    return lines
 
 
 def format_summary(summary) -> str:

@@ -91,6 +91,15 @@ def test_summary_counts_numerical_failures_apart():
     assert row.success_pct == pytest.approx(20.0) and row.numerical_failure_rate == pytest.approx(0.4)
 
 
+def test_failure_lines_name_numerical_and_planning_failures():
+    """The lines printed after a sweep's (and a merge's) table: one per kind of failed run, summed
+    over the grid points; none when no run failed."""
+    summary = pd.DataFrame({"numerical_failure": [2, 1], "planning_failure": [0, 4], "success": [5, 5]})
+    assert sweep.failure_lines(summary) == ["3 run(s) ended in numerical failure (status numerical_failure)",
+                                            "4 run(s) ended in planning failure (status planning_failure)"]
+    assert sweep.failure_lines(summary.assign(numerical_failure=0, planning_failure=0)) == []
+
+
 def test_cli_exits_0_and_says_how_many_failed(tmp_path, capsys):
     """A valid but diverging setting (1 s control period, one RK4 step): every run fails, none is
     counted a success, the process still exits 0 and says so."""
