@@ -555,7 +555,7 @@ def _undecided_passes(passes, values, complete, slice_rows: int):
     return jax.lax.fori_loop(0, slices, one_slice, (values, complete))
 
 
-def routes(query, centers, radius, sphere_mask, pattern, cover_cos=None):
+def deep_queries(query, centers, radius, sphere_mask, pattern, cover_cos=None):
     """Which of C queries (C,) bool are *deep*: inside another robot's sphere so deep that its cap
     (:func:`_cap_cos`) is most of the sphere (more blocks than the second pass gathers); they go
     straight to the whole spheres. query (C, 3); centers (C, S, 3), radius (C,), sphere_mask (C, S):
@@ -597,7 +597,7 @@ def _rule(axis_size, in_batched, *args):
                                  static_sphere_count=static_sphere_count, point_capacity=point_capacity)
         return evaluate
 
-    deep = routes(query, centers, radius, sphere_mask, pattern, cover_cos)
+    deep = deep_queries(query, centers, radius, sphere_mask, pattern, cover_cos)
     values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
     complete = jnp.zeros((axis_size,), bool)
     operands = (query, anchor, centers, radius, sphere_mask)

@@ -77,7 +77,7 @@ SAMPLES_SCRIPT = textwrap.dedent("""
                 query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
                 views, radius, others, fit_samples.SECOND_STATIC_BLOCKS, fit_samples.SECOND_SPHERE_BLOCKS,
                 cover_cos=cap)[1])
-        deep = np.asarray(fit_samples.routes(query, views, radius, others, scenario.robot_sphere_unit, cover_cos))
+        deep = np.asarray(fit_samples.deep_queries(query, views, radius, others, scenario.robot_sphere_unit, cover_cos))
         grid = int(round(scenario.robot_sphere_unit.shape[0] ** 0.5))
         window_complete = np.asarray(fit_samples._window_batch(
             query, anchors, scenario.static_cloud.points, scenario.static_cloud.mask, scenario.robot_sphere_unit,
