@@ -86,8 +86,8 @@ def unit_sphere_grid_window(direction: Array, half_angle: Array, grid_size: int,
              & (alpha < 0.5 * np.pi) & jnp.all(jnp.isfinite(direction), axis=-1) & jnp.isfinite(alpha))
     ratio = jnp.sin(jnp.where(clear, alpha, 0.0)) / jnp.where(clear, jnp.sin(polar), 1.0)
     width = jnp.arcsin(jnp.clip(ratio, 0.0, 1.0)) + GRID_WINDOW_SLACK
-    # the first and last grid row (column) inside each widened interval: the slack keeps them
-    # outside the exact interval's whatever the rounding of the bounds
+    # the first and last grid row (column) inside each widened interval, which holds the exact
+    # interval whatever the rounding of its bounds (the slack is far above it)
     first_row = jnp.ceil((polar - alpha) / step)
     rows_fit = jnp.floor((polar + alpha) / step) - first_row < rows
     row = jnp.where(clear, first_row, 0.0).astype(jnp.int32)[..., None] + jnp.arange(rows)  # (..., rows)
