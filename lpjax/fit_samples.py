@@ -597,7 +597,6 @@ def _rule(axis_size, in_batched, *args):
                                  static_sphere_count=static_sphere_count, point_capacity=point_capacity)
         return evaluate
 
-    deep = deep_queries(query, centers, radius, sphere_mask, pattern, cover_cos)
     values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
     complete = jnp.zeros((axis_size,), bool)
     operands = (query, anchor, centers, radius, sphere_mask)
@@ -634,11 +633,14 @@ def _rule(axis_size, in_batched, *args):
     # whose kept blocks fit them: the test, and so the kept blocks, are the same); then every
     # sphere whole (lpjax.rollout passes only the other robots' spheres). Every pass gives the
     # exact minima of the rows it decides
-    block_passes = () if (windows and on_spheres) else (
-        (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS),
-         lambda done, fits, rows: ~done & ~deep[rows]),
-        (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
-         lambda done, fits, rows: ~done & fits & ~deep[rows]))
+    block_passes = ()
+    if not (windows and on_spheres):
+        deep = deep_queries(query, centers, radius, sphere_mask, pattern, cover_cos)
+        block_passes = (
+            (pruned(STATIC_BLOCKS, SPHERE_BLOCKS, 0, STATIC_SPHERES, FIRST_POINTS),
+             lambda done, fits, rows: ~done & ~deep[rows]),
+            (pruned(SECOND_STATIC_BLOCKS, SECOND_SPHERE_BLOCKS, 0, SECOND_STATIC_SPHERES),
+             lambda done, fits, rows: ~done & fits & ~deep[rows]))
     passes = window_passes + block_passes + (
         (pruned(WHOLE_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_STATIC_SPHERES), lambda done, fits, rows: ~done),
         (pruned(SECOND_STATIC_BLOCKS, 0, centers.shape[1], WHOLE_STATIC_SPHERES), lambda done, fits, rows: ~done))
