@@ -151,17 +151,17 @@ def _block_balls(table: Array, slot_ok: Array, block: int) -> tuple[Array, Array
     return centre, radius
 
 
-def _ordered(points: Array, mask: Array | None = None) -> tuple[Array, Array]:
-    """``points`` (N, 3) and ``mask`` (N,) (default all valid) in :func:`spatial_order`."""
+def _ordered(points: Array, mask: Array | None = None) -> tuple[Array, Array, Array]:
+    """``points`` (N, 3) and ``mask`` (N,) (default all valid) in :func:`spatial_order`, and that order (N,)."""
     mask = jnp.ones(points.shape[:1], bool) if mask is None else mask
     order = spatial_order(points, mask)
-    return points[order], mask[order]
+    return points[order], mask[order], order
 
 
 def _ordered_pattern(pattern: Array) -> tuple[Array, Array]:
     """The sphere pattern (M, 3) in :func:`spatial_order`, and that order (M,)."""
-    order = spatial_order(pattern, jnp.ones(pattern.shape[:1], bool))
-    return pattern[order], order
+    ordered, _, order = _ordered(pattern)
+    return ordered, order
 
 
 def _norm(x: Array) -> Array:
@@ -490,7 +490,7 @@ def _pruned_batch(query, anchor, static_points, static_mask, unit, centers, radi
     if not ordered:
         unit = _ordered_pattern(unit)
         if static_spheres is None:
-            static_points, static_mask = _ordered(static_points, static_mask)
+            static_points, static_mask, _ = _ordered(static_points, static_mask)
     unit, unit_order = unit
     dtype = query.dtype
     count = query.shape[0]
@@ -587,11 +587,15 @@ def _rule(axis_size, in_batched, *args):
     on_spheres = (not any(in_batched[9:]) and static_centers.shape[0] > 0
                   and static_centers.shape[0] * pattern.shape[0] == args[2].shape[0])
     static_spheres = (static_centers, static_radius) if on_spheres else None
-    static_points, static_mask = args[2:4] if on_spheres else _ordered(*args[2:4])
+    static_points, static_mask = args[2:4] if on_spheres else _ordered(*args[2:4])[:2]
+    operands = (query, anchor, centers, radius, sphere_mask)
+
+    def rows_of(rows):  # the per-query operands of some rows
+        return tuple(x[rows] for x in operands)
 
     def pruned(static_blocks, sphere_blocks, whole_groups, static_sphere_count, point_capacity=0):
         def evaluate(rows):
-            q, a, c, r, m = (x[rows] for x in (query, anchor, centers, radius, sphere_mask))
+            q, a, c, r, m = rows_of(rows)
             return _pruned_batch(q, a, static_points, static_mask, unit, c, r, m, static_blocks, sphere_blocks,
                                  whole_groups, ordered=True, cover_cos=cover_cos, static_spheres=static_spheres,
                                  static_sphere_count=static_sphere_count, point_capacity=point_capacity)
@@ -599,7 +603,6 @@ def _rule(axis_size, in_batched, *args):
 
     values = jnp.zeros((axis_size, FIT_OFFSETS), query.dtype)
     complete = jnp.zeros((axis_size,), bool)
-    operands = (query, anchor, centers, radius, sphere_mask)
     grid_size = int(round(pattern.shape[0] ** 0.5))
     # the window passes need the pattern to be the (theta, phi) grid, in its own order, and the
     # static points to be spheres on it (or none)
@@ -625,7 +628,7 @@ def _rule(axis_size, in_batched, *args):
             values, complete = window_pass()
         else:
             values, complete = jax.lax.cond(windows_hold_statics, window_pass, lambda: (values, complete))
-        window_passes = ((lambda rows: windowed(tuple(x[rows] for x in operands), _offset_window_batch,
+        window_passes = ((lambda rows: windowed(rows_of(rows), _offset_window_batch,
                                                 OFFSET_WINDOW_ROWS, OFFSET_WINDOW_COLUMNS),
                           lambda done, fits, rows: ~done & windows_hold_statics),)
     # then, for the undecided: the per-offset windows; the block passes (when the windows do not
@@ -652,7 +655,7 @@ def _rule(axis_size, in_batched, *args):
         def one(row):
             q, a, c, r, m = row
             return _direct(q, a, *shared, c, r, m)
-        minima = jax.lax.map(one, tuple(x[rows] for x in operands), batch_size=DIRECT_ROWS)
+        minima = jax.lax.map(one, rows_of(rows), batch_size=DIRECT_ROWS)
         return minima, jnp.ones(rows.shape, bool), jnp.zeros(rows.shape, bool)
 
     passes = passes + ((straightforward, lambda done, fits, rows: ~done),)
