@@ -95,7 +95,7 @@ def configure_from_overrides(overrides: list[str]) -> RuntimeSetup | None:
     None is returned.
     """
     try:
-        from lpjax.sweep import compose_points, expand_overrides
+        from lpjax.compose import compose_points, expand_overrides
 
         _, points = expand_overrides([o for o in overrides if not o.startswith("-")])
         (cfg, _), = compose_points(points[:1])
