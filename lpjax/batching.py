@@ -24,7 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from lpjax.rollout import RunInputs, SimConfig, SimParams, rollout
+from lpjax.rollout import rollout
+from lpjax.types import RunInputs, SimConfig, SimParams
 from lpjax.runtime import shard_devices
 from lpjax.scenario import Scenario, initial_positions
 
@@ -36,7 +37,7 @@ TRACE_COUNT = {"rollout": 0}
 def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams, config: SimConfig,
                    inputs: RunInputs | None = None):
     """Run a chunk: seeds (C,) uint32, noises (C,), nominal (C,) bool, params with leading axis C,
-    ``inputs``: the runs' :class:`~lpjax.rollout.RunInputs` with leading axis C (None: none needed).
+    ``inputs``: the runs' :class:`~lpjax.types.RunInputs` with leading axis C (None: none needed).
 
     Returns the per-run metrics (and records when ``config.record``), leaves with leading axis C.
     The program runs on the device its inputs are on.

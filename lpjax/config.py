@@ -1,13 +1,12 @@
 """From a composed Hydra config to the simulator's pytrees: static vs dynamic, and validation.
 
 The keys, their types and ranges are :mod:`lpjax.schema`'s. ``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
-:class:`~lpjax.rollout.SimParams`): grid points that differ only in them share one compiled
+:class:`~lpjax.types.SimParams`): grid points that differ only in them share one compiled
 program. Every other key is static: each distinct combination is its own group, compiled once.
 """
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -15,10 +14,11 @@ from omegaconf import DictConfig, OmegaConf
 from lpjax import schema
 from lpjax.nominal import make_nominal_gains
 from lpjax.plant import make_plant_params
-from lpjax.rollout import SimConfig, SimParams
+from lpjax import controllers
 from lpjax.scenario import Scenario, make_scenario, obstacle_spheres
 from lpjax.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-exported)
 from lpjax.tracking import make_tracking_gains
+from lpjax.types import SimConfig, SimParams
 
 DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
 
@@ -63,21 +63,10 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
-    method = cfg.controller.get("method", "livepoint")
-    if method in ("orca", "mpc_cbf"):
+    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
+    if controller.scenario_setup is not None:  # the method's own view of the scenario (polygons, discs)
         sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
-    if method == "orca":
-        from lpjax.baselines import orca
-
-        polygons = orca.disc_polygons(sphere_centers[:, :2], sphere_radii, int(cfg.orca.polygon_sides)) \
-            if len(sphere_centers) else []
-        obstacles = orca.process_obstacles(polygons, dtype=np.dtype(dtype_of(cfg)))
-        scenario = scenario._replace(orca_obstacles=jax.tree.map(jnp.asarray, obstacles))
-    elif method == "mpc_cbf":
-        from lpjax.baselines import mpc_cbf
-
-        scenario = scenario._replace(mpc_obstacles=mpc_cbf.make_disc_obstacles(
-            sphere_centers[:, :2], sphere_radii, dtype=dtype_of(cfg)))
+        scenario = controller.scenario_setup(cfg, scenario, sphere_centers, sphere_radii, dtype_of(cfg))
     return scenario
 
 
@@ -181,43 +170,12 @@ def orca_params(cfg: DictConfig, dtype):
 
 
 def run_inputs_from_config(cfg: DictConfig, scenario: Scenario):
-    """The host-side per-chunk inputs a controller needs before its rollout, or None.
-
-    ``controller=mpnet``: a callable (seeds, noises, nominal) -> :class:`~lpjax.rollout.RunInputs`
-    planning every robot of every run with MPNet (:func:`lpjax.baselines.mpnet.run_plans.plan_runs`:
-    the configured spheres cut by the flight plane, the other robots as static discs at their starts).
-    Its ``stats`` dict accumulates ``plan_s`` (seconds spent planning), ``plans`` and ``failed`` (robots;
-    the runs that pad a chunk included).
-    """
-    if cfg.controller.get("method", "livepoint") != "mpnet":
+    """The host-side per-chunk inputs a controller needs before its rollout, or None: a callable
+    (seeds, noises, nominal) -> :class:`~lpjax.types.RunInputs` from the controller's
+    ``host_inputs`` hook (``controller=mpnet``: every robot of every run planned with MPNet), with a
+    ``stats`` dict of what it did (reported in ``meta.json``)."""
+    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
+    if controller.host_inputs is None:
         return None
-    from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights
-    from lpjax.baselines.mpnet.run_plans import disc_map_from_spheres, plan_runs, start_positions
-    from lpjax.rollout import RunInputs
-
-    m = cfg.mpnet
-    try:
-        weights = load_weights(m.weights)
-    except (FileNotFoundError, KeyError, ValueError) as error:
-        raise ConfigError(f"mpnet.weights={m.weights!r}: {error}") from None
     centers, radii = scenario_spheres(cfg)
-    starts = np.asarray(scenario.starts)
-    static_map = disc_map_from_spheres(centers, radii, float(starts[0, 2]))
-    planner = PlannerConfig(growth_steps=int(m.growth_steps), replan_rounds=int(m.replan_rounds), margin=float(m.margin))
-    goals = np.asarray(scenario.goals, np.float64)
-    dtype = starts.dtype
-    stats = {"plan_s": 0.0, "plans": 0, "failed": 0}
-
-    def plan(seeds, noises, nominal):
-        positions = start_positions(scenario.starts, seeds, noises, nominal)
-        plans = plan_runs(weights, static_map, positions, goals, seeds, planner, int(m.max_states),
-                          float(cfg.sensor.robot_radius))
-        stats["plan_s"] += plans.plan_s
-        stats["plans"] += plans.planned.size
-        stats["failed"] += int((~plans.planned).sum())
-        runs, k = plans.planned.shape
-        no_replay = np.zeros((runs, 1, k, 3), dtype)
-        return RunInputs(plans.states.astype(dtype), plans.mask, plans.planned, no_replay, no_replay)
-
-    plan.stats = stats
-    return plan
+    return controller.host_inputs(cfg, scenario, centers, radii)

@@ -1,6 +1,6 @@
 """The quadratic fit's 216 samples: min over a perceived cloud of |q + o - p|^2 for every fitting offset.
 
-The cloud is the one :func:`lpjax.rollout.perceived_cloud` builds: the static points, then the
+The cloud is the one :func:`lpjax.perception.perceived_cloud` builds: the static points, then the
 sampled spheres p = c + r u of the other robots (``u`` the shared unit pattern). For a query q (3,)
 and the offsets o of :func:`lpjax.barrier.fit_offsets`, :func:`fit_minima` returns
 m[o] = min_p sum_of_squares(p - fl(q + o)) (masked slots count as ``EMPTY_CLOUD_SQUARED_DISTANCE``),
@@ -101,7 +101,7 @@ MARGIN_EPS = 32.0
 
 
 def _cloud(static_points, static_mask, unit, centers, radius, sphere_mask) -> PointCloud:
-    """The cloud as :func:`lpjax.rollout.perceived_cloud` builds it: the static points, then the spheres."""
+    """The cloud as :func:`lpjax.perception.perceived_cloud` builds it: the static points, then the spheres."""
     spheres = centers[:, None, :] + radius * unit[None]
     sphere_slots = jnp.repeat(sphere_mask, unit.shape[0], total_repeat_length=centers.shape[0] * unit.shape[0])
     return concatenate(PointCloud(static_points, static_mask), PointCloud(spheres.reshape(-1, 3), sphere_slots))

@@ -25,7 +25,8 @@ from omegaconf import MISSING, OmegaConf
 
 from lpjax.barrier import HESSIANS
 from lpjax.liveness import threshold_from_zeta
-from lpjax.rollout import DERIVATIVES, METHODS, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
+from lpjax.controllers import METHODS
+from lpjax.types import DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
 
 if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
     OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
@@ -155,11 +156,13 @@ class ScenarioSchema:
 class ControllerSchema:
     name: str = key(MISSING)
     method: str = key("livepoint", choices=METHODS,
-                      doc="livepoint: point-cloud CBF-QP (LivePoint, LoL, Single); orca: RVO2's ORCA velocity "
-                          "planner; mpc_cbf: the DCBF MPC of Zeng et al.; mpnet: MPNet paths, pure pursuit")
-    liveness: bool = key(True, doc="apply the liveness step")
+                      doc="the control method (lpjax.controllers): livepoint: point-cloud CBF-QP with the "
+                          "liveness step; lol: without it; single: one robot replays its LoL trajectory, the other "
+                          "flies LoL; orca: RVO2's ORCA velocity planner; mpc_cbf: the DCBF MPC of Zeng et al.; "
+                          "mpnet: MPNet paths, pure pursuit")
+    liveness: bool = key(True, doc="apply the liveness step (method livepoint only)")
     replayed_robot: int = key(-1, ge=-1, doc="-1, or the robot that replays its trajectory from the same run "
-                                             "under LoL (the Single baseline; static)")
+                                             "under LoL (method single; static)")
 
 
 @dataclass
@@ -557,9 +560,15 @@ def validate(cfg) -> None:
     if replayed >= 0 and len(starts) < 2:
         raise ConfigError(error_line("controller.replayed_robot", replayed,
                                      "-1 with one robot (a replay needs another robot to control)"))
-    if replayed >= 0 and method != "livepoint":
+    if replayed >= 0 and method != "single":
         raise ConfigError(error_line("controller.replayed_robot", replayed,
-                                     f"-1 with controller.method={method} (a replay needs method livepoint)"))
+                                     f"-1 with controller.method={method} (a replay needs method single)"))
+    if replayed < 0 and method == "single":
+        raise ConfigError(error_line("controller.replayed_robot", replayed,
+                                     f"a robot index in [0, {len(starts)}) with controller.method=single"))
+    if data["controller"]["liveness"] and method != "livepoint":
+        raise ConfigError(error_line("controller.liveness", True,
+                                     f"false with controller.method={method} (only livepoint has a liveness step)"))
     runs = data["mc"]["runs"]
     if any(r > runs for r in data["record"]):
         raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))

@@ -25,7 +25,8 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
 
-    from lpjax import barrier, batching, rollout, sweep
+    from lpjax import barrier, batching, controllers, perception, rollout, sweep
+    from lpjax.controllers.base import RobotView, StepView
     from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.plant import advance
     from lpjax.scenario import initial_positions, run_seed
@@ -53,23 +54,29 @@ def main() -> None:
         return rollout.control_step(carry, scenario, p, config)[0].states
 
     def commands(carry, p):
+        # the controller's joint plan of the step, then each robot's perceive + command + track
+        step = StepView(carry.states, present, present, jnp.asarray(True), carry.step)
+        plan = controllers.get(config.method).joint(step, scenario, p, config)
+
         def one(r):
             state = jax.tree.map(lambda x: x[r], carry.states)
-            return rollout.robot_command(r, state, carry.states.position, present, ones[r], jnp.zeros((), ones.dtype),
-                                         state.position, scenario, p, config)[:2]
+            view = RobotView(jnp.asarray(r), state, carry.states.position, carry.states.velocity, present,
+                             jnp.zeros((), ones.dtype), state.position)
+            robot_carry = jax.tree.map(lambda x: x[r], carry.controller)
+            return rollout.robot_command(view, plan, robot_carry, scenario, p, config)[:2]
 
         return [one(r) for r in range(k)]
 
     def distances_direct(carry, p):
         out = []
         for r in range(k):
-            cloud = rollout.perceived_cloud(r, carry.states.position, present, scenario, p.robot_radius)
+            cloud = perception.perceived_cloud(r, carry.states.position, present, scenario, p.robot_radius)
             d2 = barrier.squared_distances(carry.states.position[r], cloud)
             out.append(barrier.nearest_point(carry.states.position[r], cloud, d2))
         return out
 
     def distances_matmul(carry, p):
-        return [rollout.perceived_nearest(r, carry.states.position[r], carry.states.position, present, scenario,
+        return [perception.perceived_nearest(r, carry.states.position[r], carry.states.position, present, scenario,
                                           p.robot_radius, "matmul")
                 for r in range(k)]
 

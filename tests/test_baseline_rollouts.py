@@ -12,7 +12,8 @@ from helpers import compose_config
 from lpjax import batching, metrics
 from lpjax import config as config_lib
 from lpjax.baselines import mpc_cbf
-from lpjax.rollout import initial_carry, mpc_command, rollout
+from lpjax.controllers.mpc_cbf import mpc_command
+from lpjax.rollout import initial_carry, rollout
 from lpjax.schema import ConfigError
 
 
@@ -79,7 +80,7 @@ def test_mpc_rollout_command_is_the_mpc_solution_on_the_scenario_discs():
     positions = scenario.starts + jnp.array([[0.0, 1.2, 0.0], [0.0, 1.3, 0.0]])
     state = jax.tree.map(lambda x: x[1], carry.states)._replace(position=positions[1], velocity=velocities[1])
     force, warm, feasible = jax.jit(lambda s: mpc_command(1, s, positions, velocities, jnp.array([True, True]),
-                                                          carry.warm_start[1], scenario, params, sim))(state)
+                                                          carry.controller[1], scenario, params, sim))(state)
     centers = np.asarray(cfg.scenario.obstacles.centers, np.float64)
     discs = mpc_cbf.make_disc_obstacles(centers, cfg.scenario.obstacles.radii, dtype=jnp.float64)
     mpc_params = mpc_cbf.make_mpc_params(dtype=jnp.float64)
@@ -108,7 +109,7 @@ def test_mpc_flies_around_a_disc_to_its_goal_without_contact():
 def path_inputs(scenario, path_xy, planned=True):
     """RunInputs of a one-robot run that follows ``path_xy`` (n, 2) at z = 0."""
     from lpjax.baselines.mpnet.reference import pad_path
-    from lpjax.rollout import RunInputs
+    from lpjax.types import RunInputs
 
     states, mask = pad_path(np.asarray(path_xy, float), 8, dimension=3, altitude=0.0)
     zeros = jnp.zeros((1, 1, 3), scenario.starts.dtype)

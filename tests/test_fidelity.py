@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from helpers import compose_config
+from helpers import compose_config, robot_command
 from lpjax import config as config_lib
 from lpjax import metrics
 from lpjax.cloud import PointCloud
@@ -16,7 +16,8 @@ from lpjax.geometry import hat
 from lpjax.liveness import velocity_state_perturbation
 from lpjax.nominal import rebuilt_cosine_reference
 from lpjax.plant import QuadState, advance, make_plant_params, state_derivative
-from lpjax.rollout import initial_carry, liveness_decision, robot_command, rollout, view_positions
+from lpjax.controllers.livepoint import liveness_decision
+from lpjax.rollout import initial_carry, rollout, view_positions
 from lpjax.scenario import make_scenario
 
 FIDELITY_DIR = __import__("pathlib").Path(__file__).resolve().parents[1] / "conf" / "fidelity"
@@ -203,7 +204,7 @@ def test_presets_set_every_flag_and_the_readme_table_documents_each():
     for flag, (in_paper, in_code) in PAPER_TO_CODE.items():
         assert paper[flag] == in_paper and reference["fidelity"][flag] == in_code, flag
     assert math.isclose(1 / reference["liveness"]["zeta"], 0.33) and reference["liveness"]["thresh"] == 0.3
-    readme = (FIDELITY_DIR.parents[1] / "README.md").read_text()
+    readme = (FIDELITY_DIR.parents[1] / "docs" / "fidelity.md").read_text()  # the presets table
     for flag in paper:
         if flag != "name":
             assert f"`fidelity.{flag}`" in readme, flag

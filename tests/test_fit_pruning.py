@@ -22,7 +22,7 @@ SAMPLES_SCRIPT = textwrap.dedent("""
     from lpjax import barrier, fit_samples, sweep
     from lpjax.cloud import PointCloud
     from lpjax.config import scenario_from_config
-    from lpjax.rollout import perceived_cloud, perceived_nearest
+    from lpjax.perception import perceived_cloud, perceived_nearest
 
     report = {}
     count = int(sys.argv[1])

@@ -7,10 +7,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from helpers import compose_config
+from helpers import compose_config, robot_command
 from lpjax import config as config_lib
 from lpjax.baselines import orca
-from lpjax.rollout import initial_carry, robot_command, rollout
+from lpjax.rollout import initial_carry, rollout
 from lpjax.tracking import force_tracking
 
 

@@ -18,12 +18,12 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from helpers import compose_config
+from helpers import compose_config, robot_command
 from lpjax import config as config_lib
 from lpjax.barrier import barrier_value
 from lpjax.geometry import hat
 from lpjax.plant import QuadState, advance, rest_state
-from lpjax.rollout import liveness_decision, robot_command
+from lpjax.controllers.livepoint import liveness_decision
 
 SETTINGS = settings(max_examples=40, deadline=None)
 #: From rest the attitude loop needs ~0.3 s to tilt the body: over 1 s the robot gets up to speed
@@ -91,7 +91,7 @@ def test_h_stays_nonnegative_over_a_step_with_a_speed_margin(forest, index, bear
 @pytest.mark.xfail(strict=True, reason=(
     "known limitation, measured: the barrier sees only the single nearest point, so an obstacle ahead "
     "is ignored until it becomes the nearest; at that switch psi1 = h' + 2h < 0 and the robot cuts in "
-    "(README, Known behaviour). Pinned: from rest 1 mm outside sphere 4, goal (0, 0): h = -0.0031 after "
+    "(docs/known-behaviour.md). Pinned: from rest 1 mm outside sphere 4, goal (0, 0): h = -0.0031 after "
     "0.98 s, and the robot passes through sphere 1 (also with the QP force applied exactly to a double "
     "integrator, so not the tracking lag). Turn this into a plain test when the barrier handles switches."))
 @SETTINGS

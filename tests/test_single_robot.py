@@ -4,14 +4,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from helpers import compose_config
+from helpers import compose_config, robot_command
 from lpjax import config as config_lib
 from lpjax.barrier import barrier_value
 from lpjax.plant import advance, rest_state
-from lpjax.rollout import robot_command
 
 # At this speed the single-nearest-point HOCBF stays invariant when the nearest obstacle
-# switches between spheres 0.5 m apart; at 0.5-1 m/s it does not (see README, "Known behaviour").
+# switches between spheres 0.5 m apart; at 0.5-1 m/s it does not (see docs/known-behaviour.md).
 OVERRIDES = ("scenario=forest", "sim.dtype=float64", "nominal.preferred_speed=0.3", "sim.steps=1000")
 
 

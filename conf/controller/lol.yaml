@@ -2,5 +2,5 @@
 # LoL: LivePoint without liveness (the paper's ablation).
 controller:
   name: lol
-  method: livepoint
+  method: lol
   liveness: false

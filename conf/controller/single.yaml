@@ -5,6 +5,6 @@
 # (arrival, speeds, obstacle contact); contact with the replayed sphere is a collision.
 controller:
   name: single
-  method: livepoint
+  method: single
   liveness: false
   replayed_robot: 0

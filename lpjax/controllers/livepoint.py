@@ -1,0 +1,186 @@
+"""LivePoint (the paper's method): the point-cloud CBF-QP on the force, with the liveness step.
+
+Each control step, from the step-start states (:func:`joint`): every pair of controlled robots is
+tested for a deadlock-prone approach (the liveness measure below ``liveness.thresh``); a flagged
+pair's joint speed is projected on the liveness set, and each robot's reference speed is scaled by
+the factor that takes it there (``fidelity.perturbation=speed_reference``) or, in the released
+code's way, its velocity is rescaled after every plant sub-step (``velocity_state``,
+:func:`substep_filter`).
+
+Each robot at its turn (:func:`command`): the nominal force of an LQR tracking the configured
+reference (``fidelity.reference_trajectory``), then the closed-form QP min |F - F_nom|^2 subject to
+the second-order CBF constraint of the perceived barrier (:func:`lpjax.barrier.force_cbf_constraint`).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from lpjax import barrier as barrier_lib
+from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView
+from lpjax.liveness import (
+    deadlock_flag,
+    project_to_cone,
+    project_to_liveness_set,
+    speed_scale,
+    velocity_state_perturbation,
+)
+from lpjax.nominal import goal_velocity_reference, nominal_force, rebuilt_cosine_reference
+from lpjax.perception import Perception
+from lpjax.plant import QuadState
+from lpjax.qp import solve_halfspace_qp
+from lpjax.scenario import Scenario
+from lpjax.types import SimConfig, SimParams
+
+
+class LivenessDecision(NamedTuple):
+    """The liveness step's outcome for one control step of one run (k robots).
+
+    flagged (): any pair flagged; speed_factor (k,): factor on each robot's reference speed
+    (``perturbation="speed_reference"``); yields (k,) bool: the robot yields in a flagged pair;
+    partner (k,) int: the partner it yields to (the slowest such one), whose current speed the
+    velocity-state perturbation reads.
+    """
+
+    flagged: Array
+    speed_factor: Array
+    yields: Array
+    partner: Array
+
+
+def nominal_force_command(robot, state: QuadState, speed_factor, reference_time, stale_start, scenario: Scenario,
+                            params: SimParams, config: SimConfig) -> Array:
+    """LivePoint's nominal force (3,) [N]: LQR tracking of the configured reference
+    (``fidelity.reference_trajectory``), its speed scaled by the liveness factor."""
+    goal = scenario.goals[robot]
+    if config.reference_trajectory == "goal_velocity":
+        reference_position = state.position
+        reference_velocity = goal_velocity_reference(
+            state.position, goal, params.preferred_speed * speed_factor, params.taper_distance
+        )
+        reference_acceleration = jnp.zeros_like(state.position)
+    else:
+        reference_position, reference_velocity, reference_acceleration = rebuilt_cosine_reference(
+            reference_time, stale_start, goal, params.reference_end_time, params.reference_horizon_divisor
+        )
+        reference_velocity = speed_factor * reference_velocity
+    return nominal_force(
+        state.position,
+        state.velocity,
+        reference_position,
+        reference_velocity,
+        reference_acceleration,
+        params.nominal_gains,
+        params.plant.mass,
+        params.plant.gravity,
+    )
+
+
+def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
+    """The liveness step from the states at step start, for all pairs of moving robots.
+
+    A flagged pair's joint speed is projected on the liveness set; which robot yields is
+    ``config.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
+    index) or ``"lower_index"`` (the released code: the lower index always yields). A robot in
+    several flagged pairs takes the smallest factor (it yields to anyone it must yield to).
+    """
+    k = states.position.shape[0]
+    relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
+    relative_velocity = states.velocity[None, :, :] - states.velocity[:, None, :]
+    flag = jax.vmap(
+        jax.vmap(
+            lambda dp, dv: deadlock_flag(
+                dp,
+                dv,
+                params.liveness_threshold,
+                params.liveness_epsilon,
+                config.liveness_fold,
+                config.liveness_approaching_only,
+            )
+        )
+    )(relative_position, relative_velocity)
+    index = jnp.arange(k)
+    pair = moving[:, None] & moving[None, :] & (index[:, None] != index[None, :])
+    flag = flag & pair
+    speed = jnp.linalg.norm(states.velocity, axis=-1)
+    low = jnp.minimum(index[:, None], index[None, :])
+    high = jnp.maximum(index[:, None], index[None, :])
+    is_low = index[:, None] == low
+    if config.yielding_robot == "slower":
+        projection = project_to_liveness_set(speed[low], speed[high], params.liveness_zeta)
+        new_low, new_high = projection.speeds[0], projection.speeds[1]
+        low_yields = projection.yielding == 0
+    else:
+        new_high, new_low = project_to_cone(speed[high], speed[low], params.liveness_zeta)
+        low_yields = jnp.ones_like(flag)
+    new_speed = jnp.where(is_low, new_low, new_high)
+    factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
+    factor = jnp.min(jnp.where(flag, factor, jnp.inf), axis=1)
+    factor = jnp.where(jnp.isfinite(factor), factor, 1.0)
+    yields_to = flag & (is_low == low_yields)
+    partner = jnp.argmin(jnp.where(yields_to, speed[None, :], jnp.inf), axis=1)
+    return LivenessDecision(jnp.any(flag), factor, jnp.any(yields_to, axis=1), partner)
+
+
+def no_liveness(k: int, dtype) -> LivenessDecision:
+    """The decision of a step without a liveness step: nothing flagged, every factor 1."""
+    return LivenessDecision(jnp.asarray(False), jnp.ones((k,), dtype), jnp.zeros((k,), bool), jnp.zeros((k,), jnp.int32))
+
+
+def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
+    """The liveness step (``config.liveness``) for the controlled robots; data: a
+    :class:`LivenessDecision` whose ``speed_factor`` is 1 unless the perturbation acts on the speed
+    reference."""
+    k = config.num_robots
+    dtype = step.states.position.dtype
+    if config.liveness:
+        decision = liveness_decision(step.states, step.controlled, params, config)
+        decision = decision._replace(flagged=decision.flagged & step.running)
+    else:
+        decision = no_liveness(k, dtype)
+    if config.perturbation != "speed_reference":
+        decision = decision._replace(speed_factor=jnp.ones((k,), dtype))
+    return Plan(decision, decision.flagged)
+
+
+def joint_without_liveness(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
+    """LoL's joint stage: no liveness step whatever ``config.liveness`` says."""
+    decision = no_liveness(config.num_robots, step.states.position.dtype)
+    return Plan(decision, decision.flagged)
+
+
+def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scenario, params: SimParams,
+            config: SimConfig, inputs=None) -> Command:
+    """The nominal force, its reference speed scaled by the liveness factor, filtered by the CBF-QP."""
+    plant = params.plant
+    force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
+                                          view.previous_position, scenario, params, config)
+    normal, offset = barrier_lib.force_cbf_constraint(seen.barrier, view.state.velocity, plant.mass, plant.gravity,
+                                                      params.alpha0, params.alpha1)
+    qp = solve_halfspace_qp(force_nominal, normal, offset)
+    return Command(qp.solution, qp.active, qp.feasible, carry)
+
+
+def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimConfig):
+    """The released code's perturbation (``fidelity.perturbation=velocity_state``): a yielding robot's
+    velocity is rescaled to 1/zeta of its partner's speed after every sub-step. None otherwise."""
+    if config.perturbation != "velocity_state" or not config.liveness:
+        return None
+    decision = plan.data
+    perturbed = decision.yields[view.robot]
+    partner_speed = jnp.linalg.norm(view.velocities[decision.partner[view.robot]])
+
+    def after_substep(sub: QuadState) -> QuadState:
+        scaled = velocity_state_perturbation(sub.velocity, partner_speed, params.liveness_zeta)
+        return sub._replace(velocity=jnp.where(perturbed, scaled, sub.velocity))
+
+    return after_substep
+
+
+CONTROLLER = Controller(
+    name="livepoint", command=command, joint=joint, reads_barrier_derivatives=True, substep_filter=substep_filter,
+    doc="point-cloud CBF-QP with the liveness step (LivePoint)")

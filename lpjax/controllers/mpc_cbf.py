@@ -1,0 +1,48 @@
+"""MPC-CBF (Zeng, Zhang, Sreenath, ACC 2021; :mod:`lpjax.baselines.mpc_cbf`): each robot solves a
+DCBF MPC on the planar double integrator (the static spheres and the other robots as discs, the
+others predicted at constant velocity) by a fixed number of SQP iterations, warm-started from its
+previous solution (the controller carry); u_0 is flown as the force F = m (u_0, 0) + m g e3."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from lpjax.baselines import mpc_cbf as mpc_lib
+from lpjax.controllers.base import Command, Controller, RobotView
+from lpjax.plant import QuadState
+from lpjax.scenario import Scenario
+from lpjax.types import SimConfig, SimParams
+
+
+def mpc_command(robot, state: QuadState, view_positions, velocities, present, warm_start, scenario: Scenario,
+                params: SimParams, config: SimConfig):
+    """MPC-CBF's force (3,) [N] for robot ``robot``, the next warm start (N, 2), and whether the
+    DCBF held without relaxation. The other present robots are discs at ``view_positions``
+    (k, 3), predicted at their ``velocities`` (k, 3); the static spheres are
+    ``scenario.mpc_obstacles``."""
+    others = present & (jnp.arange(config.num_robots) != robot)
+    force, next_warm_start, solution = mpc_lib.mpc_force_command(
+        state, scenario.goals[robot], view_positions, velocities, others, scenario.mpc_obstacles, params.mpc,
+        config.mpc, warm_start, params.plant.mass, params.plant.gravity, params.control_dt)
+    feasible = (solution.status != mpc_lib.CBF_RELAXED) & (solution.status != mpc_lib.FAILED)
+    return force.astype(state.position.dtype), next_warm_start.astype(warm_start.dtype), feasible
+
+
+def command(view: RobotView, seen, plan, carry, scenario, params, config, inputs=None) -> Command:
+    force, warm_start, feasible = mpc_command(view.robot, view.state, view.positions, view.velocities, view.present,
+                                              carry, scenario, params, config)
+    return Command(force, jnp.asarray(False), jnp.asarray(feasible), warm_start)
+
+
+def init(config: SimConfig, dtype):
+    """Every robot's warm start (k, N, 2): zero input."""
+    return jnp.zeros((config.num_robots, config.mpc.horizon, 2), dtype)
+
+
+def scenario_setup(cfg, scenario, centers, radii, dtype):
+    """The static spheres as the MPC's discs (their cut by the flight plane)."""
+    return scenario._replace(mpc_obstacles=mpc_lib.make_disc_obstacles(centers[:, :2], radii, dtype=dtype))
+
+
+CONTROLLER = Controller(name="mpc_cbf", command=command, init=init, scenario_setup=scenario_setup,
+                        doc="the DCBF MPC of Zeng et al.")

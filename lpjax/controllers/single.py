@@ -1,0 +1,33 @@
+"""Single (the paper's single-agent Depth-CBF): robot ``controller.replayed_robot`` is a
+pre-programmed moving sphere that replays its own trajectory from the same run under LoL
+(simulated on after a collision); the other robot flies LoL's controller.
+
+The rollout treats the replayed robot as scripted (``SimConfig.replayed_robot``): it is not
+controlled, not scored for arrival or speed, and its state after each step is the recording's.
+This module only fills the recording in (:func:`prepare`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from lpjax.controllers import lol
+from lpjax.types import RunInputs, SimConfig
+
+
+def replay_source(config: SimConfig) -> SimConfig:
+    """The run whose trajectory the replayed robot follows: the same run under LoL, simulated on
+    after a collision, trajectories kept."""
+    return dataclasses.replace(config, method="lol", liveness=False, replayed_robot=-1, record=True,
+                               stop_at_collision=False)
+
+
+def prepare(positions, scenario, params, config: SimConfig, inputs: RunInputs, rollout) -> RunInputs:
+    """Simulate the run's LoL rollout (``rollout``: :func:`lpjax.rollout.rollout`) and keep its
+    positions and velocities (T, k, 3) as the replay."""
+    _, _, source = rollout(positions, scenario, params, replay_source(config), inputs)
+    return inputs._replace(replay_position=source.position, replay_velocity=source.velocity)
+
+
+CONTROLLER = dataclasses.replace(lol.CONTROLLER, name="single", prepare=prepare,
+                                 doc="one robot replays its LoL trajectory, the other flies LoL (Single)")

@@ -1,0 +1,142 @@
+"""The simulator's three inputs besides the scenario: static configuration (:class:`SimConfig`,
+hashable: each distinct value compiles its own program), dynamic parameters (:class:`SimParams`,
+traced arrays: a sweep over them never recompiles) and per-run inputs computed before a rollout
+(:class:`RunInputs`).
+
+Both hold the settings of every stage (perception, the controllers, tracking, the plant, metrics):
+one flat table that :mod:`lpjax.config` fills from the composed Hydra config, so a stage reads
+only its own fields. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from lpjax import barrier as barrier_lib
+from lpjax import nearest as nearest_lib
+from lpjax.baselines import mpc_cbf as mpc_lib
+from lpjax.baselines import orca as orca_lib
+from lpjax.nominal import NominalGains
+from lpjax.plant import PlantParams
+from lpjax.tracking import TrackingGains
+
+ORDERS = ("sequential", "simultaneous")
+DERIVATIVES = ("analytic", "quadratic_fit")
+REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
+PERTURBATIONS = ("speed_reference", "velocity_state")
+YIELDING_ROBOTS = ("slower", "lower_index")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static settings: each distinct value compiles its own program."""
+
+    num_robots: int
+    steps: int = 400
+    substeps: int = 20
+    planar: bool = True
+    order: str = "sequential"
+    derivatives: str = "analytic"
+    hessian: str = "plane"
+    liveness: bool = True
+    liveness_fold: bool = True
+    liveness_approaching_only: bool = True
+    normalize_y: bool = True
+    record: bool = False
+    reference_trajectory: str = "goal_velocity"
+    stale_neighbors: bool = False
+    perturbation: str = "speed_reference"
+    yielding_robot: str = "slower"
+    stop_at_collision: bool = True
+    nearest: str = "matmul"
+    early_exit: bool = True
+    method: str = "livepoint"
+    orca_max_neighbors: int = 10
+    mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
+    replayed_robot: int = -1
+
+    def __post_init__(self):
+        if self.order not in ORDERS:
+            raise ValueError(f"sim.order: {self.order!r} is not one of {ORDERS}")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"fidelity.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
+        if self.hessian not in barrier_lib.HESSIANS:
+            raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
+        for key, value, allowed in (
+            ("fidelity.reference_trajectory", self.reference_trajectory, REFERENCE_TRAJECTORIES),
+            ("fidelity.perturbation", self.perturbation, PERTURBATIONS),
+            ("fidelity.yielding_robot", self.yielding_robot, YIELDING_ROBOTS),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{key}: {value!r} is not one of {allowed}")
+        if self.nearest not in nearest_lib.SEARCHES:
+            raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
+        if not -1 <= self.replayed_robot < self.num_robots:
+            raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} is not -1 or a robot index "
+                             f"in [0, {self.num_robots})")
+
+
+class SimParams(NamedTuple):
+    """Dynamic parameters of one run (all traced arrays; a batch stacks them).
+
+    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; liveness_threshold
+    [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
+    epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
+    taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
+    reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
+    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
+    contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
+    obstacle clearance < robot_radius - tolerance); orca: RVO2's agent
+    parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
+    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``).
+    """
+
+    plant: PlantParams
+    nominal_gains: NominalGains
+    tracking_gains: TrackingGains
+    delta: Array
+    alpha0: Array
+    alpha1: Array
+    liveness_threshold: Array
+    liveness_zeta: Array
+    liveness_epsilon: Array
+    speed_floor: Array
+    preferred_speed: Array
+    taper_distance: Array
+    reference_end_time: Array
+    reference_horizon_divisor: Array
+    control_dt: Array
+    arrival_radius: Array
+    collision_distance: Array
+    robot_radius: Array
+    contact_tolerance: Array
+    orca: orca_lib.ORCAParams
+    mpc: mpc_lib.MPCParams
+    path_lookahead: Array
+
+
+class RunInputs(NamedTuple):
+    """Per-run inputs computed before the rollout (a batch stacks them; see :func:`empty_inputs`).
+
+    path_states (k, P, 3) [m], path_mask (k, P) bool, path_planned (k,) bool: each robot's planned
+    path, padded (``method="mpnet"``; planned False: no path was found); replay_position,
+    replay_velocity (T, k, 3): the recorded trajectory the replayed robot follows, state after each
+    control step (``replayed_robot`` >= 0; filled in by :func:`rollout` from the LoL run).
+    """
+
+    path_states: Array
+    path_mask: Array
+    path_planned: Array
+    replay_position: Array
+    replay_velocity: Array
+
+
+def empty_inputs(positions: Array) -> RunInputs:
+    """Inputs of a run that needs none: one-state paths at the start, planned, no replay."""
+    k = positions.shape[0]
+    return RunInputs(positions[:, None, :], jnp.ones((k, 1), bool), jnp.ones((k,), bool),
+                     jnp.zeros((1, k, 3), positions.dtype), jnp.zeros((1, k, 3), positions.dtype))
