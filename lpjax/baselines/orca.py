@@ -21,6 +21,10 @@ step-start states, as RVO2's ``doStep`` does):
 4. linearProgram2 from the preferred velocity (clipped to the speed disc) over the lines in
    order (obstacle lines first); if it fails at line i, linearProgram3 from i: minimise the
    largest penetration of the agent lines with bisector lines, the obstacle lines kept hard.
+   RVO2 passes each bisector through the point where its two lines cross, which for nearly
+   anti-parallel lines is far away and costs linearProgram1 all its float32 precision (RVO2's
+   own velocity then errs by ~eps |X|^2 / max_speed and may leave the speed disc); by default
+   only float32 does so here (``rvo2_bisectors``, :func:`_linear_program3`).
 
 Lines are points and unit directions; the permitted half-plane is on the left of each directed
 line (line i is violated by v when det(d_i, p_i - v) > 0). RVO2's epsilon (1e-5) and its
@@ -38,10 +42,17 @@ Dtype: everything is computed in the dtype of ``positions`` (parameters are cast
 float32 inputs follow RVO2's float arithmetic operation for operation: bit for bit where XLA
 does not contract a*b + c into fused multiply-adds (``XLA_FLAGS=--xla_cpu_max_isa=AVX`` on
 x86); by default XLA's CPU backend does, so lines differ from RVO2's by float32 rounding
-(~1e-6), which linearProgram3 -- ill-conditioned in float32, in RVO2 too -- can amplify in the
-velocity (its objective stays as close as RVO2's own float32 error allows). float64 inputs
-(with ``jax_enable_x64``) run the same algorithm in double precision and agree with RVO2 to
-its float32 rounding (~1e-6 relative on lines and linearProgram2 velocities).
+(~1e-6), which linearProgram3's far bisector points -- ill-conditioned in float32, in RVO2
+too -- can amplify in the velocity to ~1e-2 m/s and beyond the speed disc, as RVO2's own
+error is (``tests/test_orca_fuzz.py`` measures both against the algorithm in exact
+arithmetic). ``rvo2_bisectors=False`` removes that amplification (float32 velocities within
+~1e-5 m/s of exact). float64 inputs (with ``jax_enable_x64``) run the same algorithm in
+double precision with the well-conditioned bisectors: within ~1e-14 m/s of the algorithm's
+exact result, so they agree with RVO2 to RVO2's float32 error (~1e-6 relative on lines and
+linearProgram2 velocities, more where its bisectors are ill-conditioned).
+
+The public step and command functions are jitted (``max_neighbors`` and ``rvo2_bisectors``
+static); :func:`process_obstacles` and :func:`disc_polygons` are numpy, run once per scene.
 
 In the simulator (:func:`orca_velocity_command`), the scenarios' static spheres enter as RVO2
 polygon obstacles: regular 16-gons circumscribing each disc (:func:`disc_polygons`). This is
@@ -59,6 +70,7 @@ Units: positions [m], velocities [m/s], times [s]; shapes are given per function
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from typing import NamedTuple
 
@@ -471,8 +483,20 @@ def _linear_program2(point, direction, valid, end, radius, opt, direction_opt: b
     return result, jnp.minimum(i, end)
 
 
-def _linear_program3(point, direction, count, num_obstacle_lines, begin, radius, result):
-    """RVO2's linearProgram3 from line ``begin``: least-penetration velocity, obstacle lines hard."""
+def _linear_program3(point, direction, count, num_obstacle_lines, begin, radius, result, rvo2_bisectors: bool):
+    """RVO2's linearProgram3 from line ``begin``: least-penetration velocity, obstacle lines hard.
+
+    The bisector of agent lines i and j (the velocities penetrating both equally) enters the
+    2-D program as a point and a direction. RVO2 takes the point where lines i and j cross.
+    For nearly anti-parallel lines (an agent squeezed between neighbours on opposite sides)
+    that point lies up to |p| / EPSILON away although the bisector itself passes near the
+    speed disc, and linearProgram1's discriminant (p.d)^2 + r^2 - |p|^2 then cancels terms of
+    size |p|^2: an error of eps |p|^2 [m^2/s^2] (float32: 1e-7 |p|^2), which can move the
+    result anywhere along the bisector and out of the disc. ``rvo2_bisectors`` (static) keeps
+    RVO2's crossing point (bit-exact with RVO2 in float32 without FMA, and its error with it);
+    otherwise the bisector is given by its point nearest the origin, computed without the
+    crossing point: the same line, so the same program in exact arithmetic.
+    """
     slots = jnp.arange(point.shape[0])
     is_obstacle = slots < num_obstacle_lines
 
@@ -483,9 +507,17 @@ def _linear_program3(point, direction, count, num_obstacle_lines, begin, radius,
         determinant = _det(d_i, direction)
         parallel = jnp.abs(determinant) <= EPSILON
         same_way = _dot(d_i, direction) > 0.0
-        crossing = p_i + _scale(_det(direction, p_i - point) / jnp.where(parallel, 1.0, determinant), d_i[None, :])
-        bisector_point = _where(parallel, 0.5 * (p_i + point), crossing)
-        bisector_direction = _normalize(direction - d_i)
+        difference = direction - d_i
+        if rvo2_bisectors:
+            through = p_i + _scale(_det(direction, p_i - point) / jnp.where(parallel, 1.0, determinant), d_i[None, :])
+        else:
+            # equal penetration, det(d_i, p_i - v) = det(d_j, p_j - v), is the line
+            # det(d_j - d_i, v) = det(d_j, p_j) - det(d_i, p_i); its foot is offset * perp / |.|^2
+            offset = _det(direction, point) - _det(d_i, p_i)
+            difference_sq = _dot(difference, difference)
+            through = _scale(offset / jnp.where(difference_sq > 0.0, difference_sq, 1.0), _perp_left(difference))
+        bisector_point = _where(parallel, 0.5 * (p_i + point), through)
+        bisector_direction = _normalize(difference)
         bisector = ~is_obstacle & (slots < i) & ~(parallel & same_way)
         proj_valid = is_obstacle | bisector
         proj_point = jnp.where(bisector[:, None], bisector_point, point)
@@ -718,33 +750,45 @@ def _obstacle_line(edge, position, velocity, radius, inv_time_horizon_obst, obst
     return add, point, direction
 
 
-def _lines_of_agent(agent, positions, velocities, agent_mask, obstacles: Obstacles, params: ORCAParams, max_neighbors: int):
-    """All ORCA lines of agent ``agent`` (obstacle lines first), plus neighbour counts."""
+def _lines_of_agent(
+    agent, positions, velocities, agent_mask, obstacles: Obstacles | None, params: ORCAParams, max_neighbors: int
+):
+    """All ORCA lines of agent ``agent`` (obstacle lines first), plus neighbour counts.
+
+    ``obstacles`` None: no obstacles, and their code is not traced (it is most of the compile
+    time of an agent-only step); the lines then have no obstacle slots.
+    """
     dtype = positions.dtype
     position, velocity = positions[agent], velocities[agent]
     radius, max_speed = params.radius[agent], params.max_speed[agent]
-    capacity = obstacles.point.shape[0]
-
-    obstacle_range = params.time_horizon_obst * max_speed + radius
-    order, num_obstacle_neighbors = _obstacle_order(position, obstacles, obstacle_range * obstacle_range)
-    inv_time_horizon_obst = 1.0 / params.time_horizon_obst
-
-    def obstacle_body(m, carry):
-        line_point, line_direction, count = carry
-        add, point, direction = _obstacle_line(
-            order[m], position, velocity, radius, inv_time_horizon_obst, obstacles, line_point, line_direction, count
-        )
-        slot = jnp.minimum(count, capacity - 1)
-        line_point = line_point.at[slot].set(jnp.where(add, point, line_point[slot]))
-        line_direction = line_direction.at[slot].set(jnp.where(add, direction, line_direction[slot]))
-        return line_point, line_direction, count + add.astype(jnp.int32)
-
-    empty = jnp.zeros((capacity, 2), dtype)
-    obstacle_point, obstacle_direction, num_obstacle_lines = lax.fori_loop(
-        0, num_obstacle_neighbors, obstacle_body, (empty, empty, jnp.asarray(0, jnp.int32))
-    )
-
     neighbors, num_agent_neighbors = _agent_neighbors(agent, positions, agent_mask, params.neighbor_dist, max_neighbors)
+
+    if obstacles is None:
+        capacity = 0 if neighbors.shape[0] else 1  # at least one (empty) line slot
+        obstacle_point = obstacle_direction = jnp.zeros((capacity, 2), dtype)
+        num_obstacle_lines = num_obstacle_neighbors = jnp.asarray(0, jnp.int32)
+    else:
+        capacity = obstacles.point.shape[0]
+        obstacle_range = params.time_horizon_obst * max_speed + radius
+        order, num_obstacle_neighbors = _obstacle_order(position, obstacles, obstacle_range * obstacle_range)
+        inv_time_horizon_obst = 1.0 / params.time_horizon_obst
+
+        def obstacle_body(m, carry):
+            line_point, line_direction, count = carry
+            add, point, direction = _obstacle_line(
+                order[m], position, velocity, radius, inv_time_horizon_obst, obstacles, line_point, line_direction,
+                count,
+            )
+            slot = jnp.minimum(count, capacity - 1)
+            line_point = line_point.at[slot].set(jnp.where(add, point, line_point[slot]))
+            line_direction = line_direction.at[slot].set(jnp.where(add, direction, line_direction[slot]))
+            return line_point, line_direction, count + add.astype(jnp.int32)
+
+        empty = jnp.zeros((capacity, 2), dtype)
+        obstacle_point, obstacle_direction, num_obstacle_lines = lax.fori_loop(
+            0, num_obstacle_neighbors, obstacle_body, (empty, empty, jnp.asarray(0, jnp.int32))
+        )
+
     agent_point, agent_direction = _agent_lines(agent, neighbors, positions, velocities, params)
 
     # compact: obstacle lines in [0, n_obst), then the agent lines
@@ -764,12 +808,14 @@ def _lines_of_agent(agent, positions, velocities, agent_mask, obstacles: Obstacl
     return lines, num_agent_neighbors, num_obstacle_neighbors
 
 
-def _solve(lines: ORCALines, pref_velocity, max_speed):
+def _solve(lines: ORCALines, pref_velocity, max_speed, rvo2_bisectors: bool):
     """linearProgram2, and linearProgram3 if it fails: (velocity (2,), fail line, used_lp3)."""
     valid = jnp.arange(lines.point.shape[0]) < lines.count
     result, fail = _linear_program2(lines.point, lines.direction, valid, lines.count, max_speed, pref_velocity, False)
     used_lp3 = fail < lines.count
-    result = _linear_program3(lines.point, lines.direction, lines.count, lines.num_obstacle_lines, fail, max_speed, result)
+    result = _linear_program3(
+        lines.point, lines.direction, lines.count, lines.num_obstacle_lines, fail, max_speed, result, rvo2_bisectors
+    )
     return result, fail, used_lp3
 
 
@@ -777,21 +823,37 @@ def _solve(lines: ORCALines, pref_velocity, max_speed):
 # public API
 
 
+def _rvo2_bisectors(dtype, rvo2_bisectors: bool | None) -> bool:
+    # float32 is RVO2's own precision: keep its rounding unless asked not to
+    return bool(jnp.dtype(dtype) == jnp.float32) if rvo2_bisectors is None else bool(rvo2_bisectors)
+
+
+# Jitted at the API (static: the integer and flag arguments), so that a per-step call from
+# Python costs one dispatch after the first call per shape and dtype.
+@functools.partial(jax.jit, static_argnames=("max_neighbors", "rvo2_bisectors"))
 def orca_step(
     positions: Array,
     velocities: Array,
     pref_velocities: Array,
-    obstacles: Obstacles,
+    obstacles: Obstacles | None,
     params: ORCAParams,
     max_neighbors: int,
     agent_mask: Array | None = None,
+    *,
+    rvo2_bisectors: bool | None = None,
 ) -> ORCAResult:
     """One RVO2 step for n agents: lines, new velocities, diagnostics (see :class:`ORCAResult`).
 
-    positions, velocities, pref_velocities (n, 2); ``obstacles`` from :func:`process_obstacles`
-    (or :func:`no_obstacles`); ``params`` from :func:`make_params`; ``max_neighbors`` (static
-    int); ``agent_mask`` (n,) bool: agents that exist (others are nobody's neighbour; their own
-    result is computed but meaningless). Computed in the dtype of ``positions``.
+    positions [m], velocities, pref_velocities [m/s], each (n, 2); ``obstacles`` from
+    :func:`process_obstacles` (or :func:`no_obstacles`; None: no obstacles, not traced, and the lines
+    have min(max_neighbors, n - 1) slots, at least one); ``params`` from :func:`make_params`;
+    ``max_neighbors`` (static int); ``agent_mask`` (n,) bool: agents that exist (others are
+    nobody's neighbour; their own result is computed but meaningless). Computed in the dtype of
+    ``positions``. ``rvo2_bisectors`` (static): how linearProgram3 places its bisector lines
+    (see :func:`_linear_program3`): True as RVO2 does (its float rounding, bit for bit in
+    float32 without FMA), False by their point nearest the origin (the same lines, without
+    RVO2's cancellation: velocities within the speed disc to rounding); None (default): True
+    for float32 inputs, False otherwise.
     """
     positions = jnp.asarray(positions)
     dtype = positions.dtype if jnp.issubdtype(positions.dtype, jnp.floating) else jnp.float32
@@ -811,22 +873,25 @@ def orca_step(
     params = params._replace(
         radius=jnp.broadcast_to(params.radius, (n,)), max_speed=jnp.broadcast_to(params.max_speed, (n,))
     )
-    obstacles = obstacles._replace(
-        point=jnp.asarray(obstacles.point, dtype), direction=jnp.asarray(obstacles.direction, dtype)
-    )
+    if obstacles is not None:
+        obstacles = obstacles._replace(
+            point=jnp.asarray(obstacles.point, dtype), direction=jnp.asarray(obstacles.direction, dtype)
+        )
     agent_mask = jnp.ones((n,), bool) if agent_mask is None else jnp.asarray(agent_mask, bool)
+    bisectors = _rvo2_bisectors(dtype, rvo2_bisectors)
 
     def one(agent):
         lines, num_agents, num_obstacles = _lines_of_agent(
             agent, positions, velocities, agent_mask, obstacles, params, int(max_neighbors)
         )
-        velocity, fail, used_lp3 = _solve(lines, pref_velocities[agent], params.max_speed[agent])
+        velocity, fail, used_lp3 = _solve(lines, pref_velocities[agent], params.max_speed[agent], bisectors)
         return velocity, lines, fail, used_lp3, num_agents, num_obstacles
 
     velocity, lines, fail, used_lp3, num_agents, num_obstacles = jax.vmap(one)(jnp.arange(n))
     return ORCAResult(velocity, lines, fail, used_lp3, num_agents, num_obstacles)
 
 
+@functools.partial(jax.jit, static_argnames=("max_neighbors", "rvo2_bisectors"))
 def step_velocities(
     positions: Array,
     velocities: Array,
@@ -838,27 +903,30 @@ def step_velocities(
     time_horizon,
     max_speed,
     time_step,
+    agent_mask: Array | None = None,
+    rvo2_bisectors: bool | None = None,
 ) -> Array:
-    """RVO2's new velocities (n, 2) [m/s] for agents without obstacles.
+    """RVO2's new velocities (n, 2) [m/s] for agents without obstacles (jitted).
 
     positions [m], velocities and pref_velocities [m/s], each (n, 2); radius [m] and max_speed
     [m/s] scalars or (n,); neighbor_dist [m]; max_neighbors (static int); time_horizon and
-    time_step [s]. Computed in the input dtype (float64 accepted when x64 is enabled).
+    time_step [s]; agent_mask (n,) bool, optional: agents that exist (to pad crowds of varying
+    size to one shape; rows of absent agents are meaningless); rvo2_bisectors (static): see
+    :func:`orca_step`. Computed in the input dtype (float64 accepted when x64 is enabled).
     """
-    positions = jnp.asarray(positions)
-    dtype = positions.dtype if jnp.issubdtype(positions.dtype, jnp.floating) else jnp.float32
     return step_velocities_with_obstacles(
-        positions, velocities, pref_velocities, no_obstacles(dtype), radius=radius, neighbor_dist=neighbor_dist,
+        positions, velocities, pref_velocities, None, radius=radius, neighbor_dist=neighbor_dist,
         max_neighbors=max_neighbors, time_horizon=time_horizon, time_horizon_obst=time_horizon, max_speed=max_speed,
-        time_step=time_step,
+        time_step=time_step, agent_mask=agent_mask, rvo2_bisectors=rvo2_bisectors,
     )
 
 
+@functools.partial(jax.jit, static_argnames=("max_neighbors", "rvo2_bisectors"))
 def step_velocities_with_obstacles(
     positions: Array,
     velocities: Array,
     pref_velocities: Array,
-    obstacles: Obstacles,
+    obstacles: Obstacles | None,
     *,
     radius,
     neighbor_dist,
@@ -867,8 +935,11 @@ def step_velocities_with_obstacles(
     time_horizon_obst,
     max_speed,
     time_step,
+    agent_mask: Array | None = None,
+    rvo2_bisectors: bool | None = None,
 ) -> Array:
-    """:func:`step_velocities` with RVO2 polygon obstacles (from :func:`process_obstacles`)."""
+    """:func:`step_velocities` with RVO2 polygon obstacles (from :func:`process_obstacles`; None:
+    none); time_horizon_obst [s] is the obstacles' horizon. Jitted."""
     positions = jnp.asarray(positions)
     dtype = positions.dtype if jnp.issubdtype(positions.dtype, jnp.floating) else jnp.float32
     params = make_params(
@@ -881,13 +952,17 @@ def step_velocities_with_obstacles(
         time_horizon_obst=time_horizon_obst,
         dtype=dtype,
     )
-    return orca_step(positions, velocities, pref_velocities, obstacles, params, max_neighbors).velocity
+    return orca_step(
+        positions, velocities, pref_velocities, obstacles, params, max_neighbors, agent_mask,
+        rvo2_bisectors=rvo2_bisectors,
+    ).velocity
 
 
 # ---------------------------------------------------------------------------------------------
 # ORCA in the simulator: preferred velocity, command for k robots, force
 
 
+@jax.jit
 def preferred_velocity(position: Array, goal: Array, preferred_speed, taper_distance, time_step) -> Array:
     """Preferred velocity (2,) [m/s] toward ``goal`` (planar x, y of (2,) or (3,) inputs).
 
@@ -905,6 +980,7 @@ def preferred_velocity(position: Array, goal: Array, preferred_speed, taper_dist
     return jnp.where(distance > 0, offset * (speed / safe), jnp.zeros_like(offset))
 
 
+@functools.partial(jax.jit, static_argnames=("max_neighbors",))
 def orca_velocity_command(
     positions: Array,
     velocities: Array,
@@ -946,6 +1022,7 @@ def orca_velocity_command(
     return result._replace(velocity=velocity)
 
 
+@jax.jit
 def velocity_tracking_force(
     velocity_command: Array,
     velocity: Array,
@@ -983,6 +1060,7 @@ class AdaptedORCAResult(NamedTuple):
     num_lines: Array
 
 
+@jax.jit
 def adapted_orca_velocity(
     position: Array,
     velocity: Array,
