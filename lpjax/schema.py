@@ -294,7 +294,8 @@ class Metrics:
 
 @dataclass
 class Mc:
-    runs: int = key(255, ge=1, doc="perturbed runs per grid point (the nominal run is added)")
+    runs: int = key(255, ge=1, doc="perturbed runs per grid point; run 0, the nominal, is added: "
+                                   "mc.runs=N runs N + 1")
     seed: int = key(0, ge=0, le=2**32 - 1, dynamic=True)
     init_noise: float = key(0.02, ge=0, dynamic=True, doc="[m] std of the start jitter")
     chunk: int = key(256, ge=1, doc="runs per compiled batch")
@@ -472,6 +473,22 @@ def error_line(key_name: str, value, allowed: str) -> str:
     return f"{key_name}={_show(value)}: must be {allowed}"
 
 
+def suggestion(value, options) -> str:
+    """`` (did you mean X?)`` for the option closest to a mistyped string ``value`` (else "")."""
+    if not isinstance(value, str):
+        return ""
+    close = difflib.get_close_matches(value, [str(o) for o in options], n=1)
+    return f" (did you mean {close[0]}?)" if close else ""
+
+
+def _choice_error(key_name: str, value, spec: KeySpec, problem: str) -> str:
+    """The error line of a bad value, with the closest choice of a string key with choices."""
+    line = error_line(key_name, value, problem)
+    if spec.kind == "str" and spec.meta.get("choices"):
+        line += suggestion(value, spec.meta["choices"])
+    return line
+
+
 def unknown_key_line(key_name: str, value, shown: str | None = None) -> str:
     """``key=value: unknown key`` with the keys allowed at the first unknown level and the closest match."""
     parts = key_name.split(".")
@@ -501,7 +518,8 @@ def check_override(key_name: str, values: list, group_options: dict[str, list[st
         options = (group_options or {}).get(key_name)
         for value in values:
             if options is not None and value not in options:
-                raise ConfigError(error_line(key_name, value, f"one of [{', '.join(options)}]"))
+                raise ConfigError(error_line(key_name, value, f"one of [{', '.join(options)}]")
+                                  + suggestion(value, options))
         return
     spec = KEYS.get(key_name)
     if spec is None:
@@ -518,7 +536,7 @@ def check_override(key_name: str, values: list, group_options: dict[str, list[st
             continue  # an interpolation: checked once resolved
         problem = value_error(spec, value)
         if problem is not None:
-            raise ConfigError(error_line(key_name, value, problem))
+            raise ConfigError(_choice_error(key_name, value, spec, problem))
 
 
 def check_delete(key_name: str) -> None:
@@ -586,7 +604,7 @@ def _check_node(node, prefix: str) -> None:
                 raise ConfigError(error_line(full, value, "set (it has no default)"))
             problem = value_error(KEYS[full], value)
             if problem is not None:
-                raise ConfigError(error_line(full, value, problem))
+                raise ConfigError(_choice_error(full, value, KEYS[full], problem))
         else:
             raise ConfigError(unknown_key_line(full, value))
     required = [k for k in list(KEYS) + list(NODES)

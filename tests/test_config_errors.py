@@ -138,6 +138,11 @@ def test_messages_name_the_allowed_values():
         schema.check_override("cbf.delat", [0.1])
     with pytest.raises(schema.ConfigError, match=r"^sim.order='diagonal': must be one of \[sequential, simultaneous\]$"):
         schema.check_override("sim.order", ["diagonal"])
+    with pytest.raises(schema.ConfigError, match=r"^scenario='doorwy': must be one of \[crowd, doorway\] "
+                                                  r"\(did you mean doorway\?\)$"):
+        schema.check_override("scenario", ["doorwy"], {"scenario": ["crowd", "doorway"]})
+    with pytest.raises(schema.ConfigError, match=r"\(did you mean sequential\?\)$"):
+        schema.check_override("sim.order", ["sequentail"])
     schema.check_override("mc.compile_cache", [None])
     schema.check_override("mc.shard", ["1/3"])
     schema.check_override("hydra.run.dir", ["anything"])
