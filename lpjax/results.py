@@ -1,13 +1,16 @@
 """Results: per-run rows (one per run) and per-grid-point summaries, as pandas tables.
 
-Per-run columns (stable names scripts may rely on): the swept keys under their dotted names,
-``point`` (index of the grid point, as in config.yaml), ``run`` (index within its grid point; 0 is the
-nominal run), ``seed`` (the run's own seed),
-``nominal``, ``status``, ``event_step``, ``robot_collision``, ``obstacle_collision``, for each robot i (scenario order) ``arrival_time_<i>``
-[s, physical], ``arrival_clock_<i>`` [s, the paper's shared clock], ``region_speed_<i>``,
-``region_dspeed_<i>`` [m/s] (empty when never measured), then ``min_robot_distance``,
-``min_obstacle_clearance`` [m], ``h_negative_steps``, ``liveness_activations``,
-``qp_infeasible_steps``, ``steps_run`` (control steps simulated while the run was running).
+Per-run columns (stable names scripts may rely on; docs/sweeps.md describes each): ``scenario``,
+``controller``, ``fidelity`` (what ran, in every table), the other swept keys under their dotted
+names, ``point`` (index of the grid point, as in config.yaml), ``run`` (index within its grid
+point; 0 is the nominal run), ``seed`` (the run's own seed), ``nominal``, ``start_x_<i>``,
+``start_y_<i>``, ``start_z_<i>`` [m] (robot i's initial position: the run's start jitter),
+``status``, ``event_step``, ``robot_collision``, ``obstacle_collision``, for each robot i (scenario
+order) ``arrival_time_<i>`` [s, physical], ``arrival_clock_<i>`` [s, the paper's shared clock],
+``region_speed_<i>``, ``region_dspeed_<i>`` [m/s] (empty when never measured), then
+``min_robot_distance``, ``min_obstacle_clearance`` [m], ``h_negative_steps``,
+``liveness_activations``, ``qp_infeasible_steps``, ``steps_run`` (control steps simulated while the
+run was running). Every float column is float64, whatever ``sim.dtype``.
 """
 
 from __future__ import annotations
@@ -48,7 +51,8 @@ def run_rows(metrics: RunMetrics, control_dt: np.ndarray) -> pd.DataFrame:
     for i in range(arrival_step.shape[1]):
         arrived = arrival_step[:, i] >= 0
         rows[f"arrival_time_{i}"] = np.where(arrived, (arrival_step[:, i] + 1) * control_dt, np.nan)
-        rows[f"arrival_clock_{i}"] = np.where(arrived, np.asarray(m.arrival_clock)[:, i], np.nan)
+        # float64 like every time column, whatever sim.dtype (the float32 clock's values are exact in it)
+        rows[f"arrival_clock_{i}"] = np.where(arrived, np.asarray(m.arrival_clock)[:, i].astype(np.float64), np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         speed = np.asarray(m.region_speed_sum) / np.asarray(m.region_speed_count)
         dspeed = np.asarray(m.region_dspeed_sum) / np.asarray(m.region_dspeed_count)
@@ -63,38 +67,50 @@ def run_rows(metrics: RunMetrics, control_dt: np.ndarray) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: Columns that name what ran, in every table (runs.parquet, summary.csv) whether swept or not.
+IDENTITY_COLUMNS = ("scenario", "controller", "fidelity")
+
+#: The statuses whose rates summary.csv gives (percent, with Wilson 95 % intervals).
+RATE_STATUSES = ("success", "collision", "deadlock", "numerical_failure", "planning_failure")
+
+
+def summary_keys(runs: pd.DataFrame, grid_keys: list[str]) -> list[str]:
+    """The columns a summary groups by: the identity columns present, then the other swept keys."""
+    return [c for c in IDENTITY_COLUMNS if c in runs.columns] + [k for k in grid_keys if k not in IDENTITY_COLUMNS]
+
+
 def summarize(runs: pd.DataFrame, grid_keys: list[str], num_robots: int, paper_labels: list[str] | None) -> pd.DataFrame:
     """One row per grid point: status counts, rates with Wilson 95% intervals, Table-I columns.
 
-    Times and speeds are means over the runs where they are defined (arrival times over runs
-    where that robot arrived). ``paper_labels`` names each robot as in the paper's table.
+    Rates are percent (``<status>_pct``, ``<status>_ci_low``, ``<status>_ci_high``). Robots are
+    numbered as in runs.parquet (``..._<i>``, scenario order); ``paper_labels`` (or None) gives each
+    robot's label in the paper's table, as the column ``paper_label_<i>``. Times and speeds are
+    means over the runs where they are defined (arrival times over runs where that robot arrived).
     """
-    keys = grid_keys if grid_keys else None
+    keys = summary_keys(runs, grid_keys)
     groups = runs.groupby(keys, sort=False, dropna=False) if keys else [((), runs)]
     out = []
-    labels = paper_labels or [f"robot{i}" for i in range(num_robots)]
     for key, frame in groups:
-        row = dict(zip(grid_keys, key if isinstance(key, tuple) else (key,)))
+        row = dict(zip(keys, key if isinstance(key, tuple) else (key,)))
         n = len(frame)
         row["runs"] = n
         for status in STATUS_NAMES[1:]:
             row[status] = int((frame.status == status).sum())
-        low, high = wilson_interval(row["success"], n)
         row["robot_collisions"] = int(frame.robot_collision.sum())
         row["obstacle_collisions"] = int(frame.obstacle_collision.sum())
-        row["success_pct"] = 100.0 * row["success"] / n
-        row["success_ci_low"], row["success_ci_high"] = 100.0 * low, 100.0 * high
-        for name in ("collision", "deadlock", "numerical_failure"):
+        for name in RATE_STATUSES:
             low, high = wilson_interval(row[name], n)
-            row[f"{name}_rate"] = row[name] / n
-            row[f"{name}_ci_low"], row[f"{name}_ci_high"] = low, high
+            row[f"{name}_pct"] = 100.0 * row[name] / n
+            row[f"{name}_ci_low"], row[f"{name}_ci_high"] = 100.0 * low, 100.0 * high
         nominal = frame[frame.nominal]
         row["nominal_status"] = nominal.status.iloc[0] if len(nominal) else ""
-        for i, label in enumerate(labels):
-            row[f"time_{label}"] = frame[f"arrival_time_{i}"].mean()
-            row[f"clock_{label}"] = frame[f"arrival_clock_{i}"].mean()
-            row[f"vel_{label}"] = frame[f"region_speed_{i}"].mean()
-            row[f"dv_{label}"] = frame[f"region_dspeed_{i}"].mean()
+        for i in range(num_robots):
+            if paper_labels:
+                row[f"paper_label_{i}"] = paper_labels[i]
+            row[f"mean_arrival_time_{i}"] = frame[f"arrival_time_{i}"].mean()
+            row[f"mean_arrival_clock_{i}"] = frame[f"arrival_clock_{i}"].mean()
+            row[f"mean_region_speed_{i}"] = frame[f"region_speed_{i}"].mean()
+            row[f"mean_region_dspeed_{i}"] = frame[f"region_dspeed_{i}"].mean()
         row["min_robot_distance"] = frame.min_robot_distance.min()
         row["min_obstacle_clearance"] = frame.min_obstacle_clearance.min()
         row["h_negative_runs"] = int((frame.h_negative_steps > 0).sum())

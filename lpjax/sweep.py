@@ -106,18 +106,90 @@ def plan_groups(points: list[GridPoint], configs) -> list[GroupPlan]:
     return plans
 
 
-def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs):
-    """The per-run rows of runs [start, stop) of a group."""
+_START_POSITIONS = None
+
+
+def start_positions(scenario, seeds: np.ndarray, noises: np.ndarray, nominal: np.ndarray) -> np.ndarray:
+    """Each run's initial positions (B, k, 3) [m]: :func:`lpjax.scenario.initial_positions` with the
+    inputs and dtype ``batching.simulate_chunk`` gives it (the run's seed, its jitter std, nominal)."""
+    global _START_POSITIONS
+    import jax
+
+    from lpjax.scenario import initial_positions
+
+    if _START_POSITIONS is None:
+        _START_POSITIONS = jax.jit(jax.vmap(
+            lambda starts, seed, noise, is_nominal: initial_positions(starts, seed, noise.astype(starts.dtype),
+                                                                      is_nominal),
+            in_axes=(None, 0, 0, 0)))
+    return np.asarray(_START_POSITIONS(scenario.starts, seeds, noises, nominal))
+
+
+def start_columns(positions: np.ndarray) -> dict:
+    """``start_x_<i>``, ``start_y_<i>``, ``start_z_<i>`` (float64) from positions (B, k, 3)."""
+    return {f"start_{axis}_{i}": positions[:, i, a].astype(np.float64)
+            for i in range(positions.shape[1]) for a, axis in enumerate("xyz")}
+
+
+def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs, positions):
+    """The per-run rows of runs [start, stop) of a group; ``positions`` (stop - start, k, 3): their
+    initial positions."""
     import pandas as pd
 
-    from lpjax.results import run_rows
+    from lpjax.results import IDENTITY_COLUMNS, run_rows
 
     point = plan.point[start:stop]
     rows = run_rows(metrics, control_dt)
-    grid = pd.DataFrame({key: [grid_value(configs[p][0], key) for p in point] for key in grid_keys})
+    # what ran, named in every table (scenario, controller, fidelity), then the other swept keys
+    names = {key: [grid_value(configs[p][0], key) for p in point] for key in IDENTITY_COLUMNS}
+    grid = pd.DataFrame({**names, **{key: [grid_value(configs[p][0], key) for p in point]
+                                     for key in grid_keys if key not in IDENTITY_COLUMNS}})
     meta = pd.DataFrame({"point": point.astype(np.int64), "run": plan.run[start:stop].astype(np.int64),
-                         "seed": plan.seed[start:stop].astype(np.int64), "nominal": plan.nominal[start:stop]})
+                         "seed": plan.seed[start:stop].astype(np.int64), "nominal": plan.nominal[start:stop],
+                         **start_columns(positions)})
     return pd.concat([grid, meta, rows], axis=1)
+
+
+#: JAX's compile-time events (tracing, lowering, backend compile or persistent-cache load).
+_COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
+                   "/jax/core/compile/jaxpr_trace_duration")
+_compile_intervals: list[tuple[float, float]] = []
+_cache_hits = [0, 0]  # persistent compile cache: hits, requests
+_listening = [False]
+
+
+def _on_duration(event: str, duration: float, **_) -> None:
+    if event in _COMPILE_EVENTS:
+        end = time.perf_counter()
+        _compile_intervals.append((end - duration, end))
+
+
+def _on_event(event: str, **_) -> None:
+    if event == "/jax/compilation_cache/cache_hits":
+        _cache_hits[0] += 1
+    elif event == "/jax/compilation_cache/compile_requests_use_cache":
+        _cache_hits[1] += 1
+
+
+def listen_to_compiles() -> None:
+    """Register the compile-time listeners once per process (JAX's own timers)."""
+    if not _listening[0]:
+        import jax
+
+        jax.monitoring.register_event_duration_secs_listener(_on_duration)
+        jax.monitoring.register_event_listener(_on_event)
+        _listening[0] = True
+
+
+def compile_seconds(since: int) -> float:
+    """Wall time covered by the compile intervals recorded after the first ``since`` (their union:
+    per-device compilations in threads overlap)."""
+    total, reach = 0.0, -float("inf")
+    for begin, end in sorted(_compile_intervals[since:]):
+        if end > reach:
+            total += end - max(begin, reach)
+            reach = end
+    return total
 
 
 def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
@@ -138,6 +210,8 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
             progress(stop - start)
     missing = [(start, stop) for start, stop in plan.blocks if start not in frames]
     chunk_s = []
+    listen_to_compiles()
+    compiles_before, hits_before, requests_before = len(_compile_intervals), _cache_hits[0], _cache_hits[1]
     started = time.perf_counter()
     first = plan.members[0][1]
     run_inputs = None
@@ -160,16 +234,24 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
                 scenario, config, plan.chunk, run_inputs=run_inputs)
             n = stop - start
             metrics = jax.tree.map(lambda x: x[:n], metrics)
-            frame = chunk_frame(plan, start, stop, metrics, control_dt[start:stop], grid_keys, configs)
+            positions = start_positions(scenario, plan.seed[start:stop], plan.noise[start:stop],
+                                        plan.nominal[start:stop])
+            frame = chunk_frame(plan, start, stop, metrics, control_dt[start:stop], grid_keys, configs, positions)
             frames[start] = store.save(plan.block_name(start), frame)
             progress(n)
             now = time.perf_counter()
             chunk_s.append(now - last)
             last = now
-    # the first chunk pays the compile: estimate it as the first chunk's excess over the others
-    compile_s = chunk_s[0] - float(np.mean(chunk_s[1:])) if len(chunk_s) > 1 else None
-    timing = {"wall_s": time.perf_counter() - started, "chunk_s": chunk_s, "compile_s_estimate": compile_s,
-              "runs": len(plan.run), "steps": int(first.sim.steps), "robots": len(first.scenario.starts),
+    wall_s = time.perf_counter() - started
+    # measured by JAX's own timers: tracing, lowering and compiling (or loading from the persistent
+    # compile cache); the rest of the group's wall time is running (and writing its chunks)
+    compile_s = compile_seconds(compiles_before)
+    timing = {"wall_s": wall_s, "chunk_s": chunk_s, "compile_s": compile_s, "run_s": max(0.0, wall_s - compile_s),
+              "compile_s_estimate": compile_s,  # older name of compile_s (it is measured now)
+              "compile_cache_hits": _cache_hits[0] - hits_before,
+              "compile_cache_requests": _cache_hits[1] - requests_before,
+              "runs": len(plan.run), "chunk": plan.chunk, "steps": int(first.sim.steps),
+              "robots": len(first.scenario.starts),
               "chunks_computed": len(missing), "chunks_reused": len(plan.blocks) - len(missing)}
     if run_inputs is not None:  # host-side planning (MPNet), outside the chunk's compute time
         timing["planning"] = dict(run_inputs.stats)
@@ -257,6 +339,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     try:
         total_runs = sum(len(plan.run) for plan in plans)
         frames, timings, records = [], [], []
+        started_utc = utc_now()
         started = time.perf_counter()
         with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
             for plan in plans:
@@ -265,45 +348,111 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
                 frames.extend(group_frames)
                 timings.append(timing)
                 if len(plan.members[0][1].record):
+                    compiles_before, record_started = len(_compile_intervals), time.perf_counter()
                     record = record_runs(plan, configs)
+                    timing["record_s"] = time.perf_counter() - record_started
+                    timing["record_compile_s"] = compile_seconds(compiles_before)
                     if record is not None:
+                        record["rows"] = pd.concat(group_frames, ignore_index=True).iloc[record["index"]]
                         records.append(record)
         wall_s = time.perf_counter() - started
         runs = pd.concat(frames, ignore_index=True)
         summary = summarize(runs, grid_keys, manifest["num_robots"], manifest["paper_labels"])
         first = configs[0][0]
         outputs = write_tables(output_dir, runs, summary, {"grid_keys": grid_keys, "points": manifest["points"]})
-        import jaxlib
+        written = dict(outputs)
+        if records:
+            from lpjax.plots import plot_trajectories, save_records
 
+            written["trajectories.npz"] = os.path.join(output_dir, "trajectories.npz")
+            written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
+            save_records(written["trajectories.npz"], records)
+            plot_trajectories(written["trajectories.png"], records)
+        written["meta.json"] = os.path.join(output_dir, "meta.json")
+        seeds = sorted({int(cfg.mc.seed) for cfg, _ in configs})
         meta = {
-            "jax_version": jax.__version__,
-            "jaxlib_version": jaxlib.__version__,
+            **provenance(),
+            "started_utc": started_utc,
+            "finished_utc": utc_now(),
+            "mc_seed": seeds[0] if len(seeds) == 1 else seeds,
             "device": str(jax.devices()[0]),
             "device_kind": jax.devices()[0].device_kind,
             "num_devices": jax.device_count(),
-            "argv": sys.argv,
             "host": socket.gethostname(),
             "pid": os.getpid(),
             "wall_s": wall_s,
+            "compile_s": sum(t["compile_s"] + t.get("record_compile_s", 0.0) for t in timings),
+            "run_s": sum(t["run_s"] for t in timings),
+            "record_s": sum(t.get("record_s", 0.0) for t in timings),
             "groups": timings,
             "total_runs": int(len(runs)),
             "shard": first.mc.shard,
             "chunks_computed": sum(t["chunks_computed"] for t in timings),
             "chunks_reused": sum(t["chunks_reused"] for t in timings),
+            "outputs": sorted(written),
         }
-        write_json(os.path.join(output_dir, "meta.json"), meta)
-        if records:
-            from lpjax.plots import plot_trajectories, save_records
-
-            save_records(os.path.join(output_dir, "trajectories.npz"), records)
-            plot_trajectories(os.path.join(output_dir, "trajectories.png"), records)
+        write_json(written["meta.json"], meta)
         # the shard's finished tables, for lpjax.merge
         write_json(os.path.join(output_dir, "complete.json"),
                    {"fingerprint": manifest["fingerprint"], "outputs": {name: file_sha256(path)
                                                                         for name, path in outputs.items()}})
     finally:
         store.close()
-    return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta, "configs": configs}
+    return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta, "configs": configs,
+            "written": written, "grid_keys": grid_keys}
+
+
+def utc_now() -> str:
+    """The current UTC time, ISO 8601 to the second (``2024-05-01T12:00:00Z``)."""
+    import datetime
+
+    return datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def git_commit(directory: str) -> tuple[str | None, bool | None]:
+    """(commit, dirty) of the git checkout whose top is ``directory``, or (None, None) when it is not
+    one (an installed package) or git cannot say."""
+    import subprocess
+
+    if not os.path.exists(os.path.join(directory, ".git")):
+        return None, None
+    try:
+        head = subprocess.run(["git", "-C", directory, "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10)
+        status = subprocess.run(["git", "-C", directory, "status", "--porcelain", "--untracked-files=no"],
+                                capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+    if head.returncode != 0:
+        return None, None
+    return head.stdout.strip(), (bool(status.stdout.strip()) if status.returncode == 0 else None)
+
+
+def provenance() -> dict:
+    """What produced a result: lpjax's version and git commit (when run from a checkout), Python,
+    JAX, and the command line."""
+    import platform
+    import shlex
+
+    import jax
+    import jaxlib
+
+    import lpjax
+
+    commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.abspath(lpjax.__file__))))
+    argv = list(sys.argv)
+    program = "python -m lpjax.sweep" if argv and argv[0].endswith(os.path.join("lpjax", "sweep.py")) else \
+        (argv[0] if argv else "")
+    return {
+        "lpjax_version": lpjax.__version__,
+        "git_commit": commit,
+        "git_dirty": dirty,
+        "python_version": platform.python_version(),
+        "jax_version": jax.__version__,
+        "jaxlib_version": jaxlib.__version__,
+        "command": " ".join([program] + [shlex.quote(a) for a in argv[1:]]),
+        "argv": argv,
+    }
 
 
 def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:

@@ -33,7 +33,15 @@ YIELDING_ROBOTS = ("slower", "lower_index")
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
-    """Static settings: each distinct value compiles its own program."""
+    """Static settings: each distinct value compiles its own program.
+
+    By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
+    stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
+    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: liveness and its
+    flags, reference_trajectory, perturbation, yielding_robot for LivePoint; orca_max_neighbors;
+    mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
+    (normalize_y).
+    """
 
     num_robots: int
     steps: int = 400
@@ -125,7 +133,8 @@ class RunInputs(NamedTuple):
     path_states (k, P, 3) [m], path_mask (k, P) bool, path_planned (k,) bool: each robot's planned
     path, padded (``method="mpnet"``; planned False: no path was found); replay_position,
     replay_velocity (T, k, 3): the recorded trajectory the replayed robot follows, state after each
-    control step (``replayed_robot`` >= 0; filled in by :func:`rollout` from the LoL run).
+    control step (``replayed_robot`` >= 0; filled in by the ``single`` controller's ``prepare`` hook,
+    :mod:`lpjax.controllers.single`, from the same run under LoL).
     """
 
     path_states: Array

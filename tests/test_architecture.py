@@ -79,3 +79,28 @@ def test_no_import_cycle():
 def test_cycle_finder_finds_a_cycle():
     assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_rollout_names_no_control_method():
+    """The rollout is blind to methods: no registered method name (nor a baseline's) appears in
+    lpjax/rollout.py, code, strings or comments."""
+    from lpjax.controllers import METHODS
+
+    text = (PACKAGE / "rollout.py").read_text().lower()
+    names = set(METHODS) | {"mpc", "rvo2", "orca", "mpnet", "livepoint", "lol", "single"}
+    found = sorted(n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n)}(?![a-z0-9])", text))
+    assert not found, found
+    assert len(METHODS) >= 6
+
+
+def test_every_registered_method_has_a_module_and_a_config():
+    """controller.method -> a Controller of that name; each conf/controller/*.yaml names a registered method."""
+    import yaml
+
+    from lpjax import controllers
+
+    for method in controllers.METHODS:
+        assert controllers.get(method).name == method
+    conf = PACKAGE.parent / "conf" / "controller"
+    methods = {yaml.safe_load(p.read_text())["controller"]["method"] for p in conf.glob("*.yaml")}
+    assert methods == set(controllers.METHODS)

@@ -88,7 +88,7 @@ def test_summary_counts_numerical_failures_apart():
                          "h_negative_steps": [0] * 5, "liveness_activations": [0] * 5})
     row = summarize(runs, [], 1, None).iloc[0]
     assert (row.success, row.collision, row.deadlock, row.numerical_failure) == (1, 1, 1, 2)
-    assert row.success_pct == pytest.approx(20.0) and row.numerical_failure_rate == pytest.approx(0.4)
+    assert row.success_pct == pytest.approx(20.0) and row.numerical_failure_pct == pytest.approx(40.0)
 
 
 def test_failure_lines_name_numerical_and_planning_failures():

@@ -1,0 +1,48 @@
+"""Per-run rows of every controller x doorway/intersection x both fidelity presets, 8 runs each
+(``mc.runs=7``: 7 perturbed + the nominal), through the sweep as a user runs it.
+
+``python tests/regression_rows.py OUT.parquet [CASE ...]`` writes one table with a ``case`` column
+(``controller/scenario/fidelity``). tests/test_regression.py compares the current code's rows with
+the table recorded from the code before the controller-interface refactor
+(tests/data/regression_rows_nofma.parquet, with FMA contraction off: ``XLA_FLAGS=--xla_cpu_max_isa=AVX``;
+tests/data/regression_rows_default.parquet, default flags). Run it in a fresh process: the XLA
+flags are read when JAX starts.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+
+CONTROLLERS = ("livepoint", "lol", "single", "orca", "mpc_cbf", "mpnet")
+SCENARIOS = ("doorway", "intersection")
+FIDELITIES = ("paper", "reference")
+CASES = [f"{c}/{s}/{f}" for c in CONTROLLERS for s in SCENARIOS for f in FIDELITIES]
+
+
+def case_rows(case: str, output_dir: str):
+    from lpjax import sweep
+
+    controller, scenario, fidelity = case.split("/")
+    overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=7",
+                 "mc.chunk=8", "mc.compile_cache=null", "mc.devices=1"]
+    _, points = sweep.expand_overrides(overrides)
+    runs = sweep.execute(points, output_dir=output_dir, quiet=True)["runs"]
+    runs.insert(0, "case", case)
+    return runs
+
+
+def main(argv: list[str]) -> None:
+    import pandas as pd
+
+    out, cases = argv[0], argv[1:] or CASES
+    frames = []
+    for case in cases:
+        with tempfile.TemporaryDirectory() as tmp:
+            frames.append(case_rows(case, tmp))
+        print(case, frames[-1].status.value_counts().to_dict(), flush=True)
+    pd.concat(frames, ignore_index=True).to_parquet(out)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
