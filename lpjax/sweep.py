@@ -34,9 +34,6 @@ import numpy as np
 
 from lpjax.compose import GridPoint, check_overrides, compose_points, expand_overrides  # noqa: F401 (re-exported)
 
-SUMMARY_COLUMNS_SHOWN = ("runs", "success", "collision", "deadlock", "numerical_failure", "success_pct",
-                         "success_ci_low", "success_ci_high")
-
 
 def static_signature(point: GridPoint) -> tuple:
     from lpjax.config import DYNAMIC_KEYS
@@ -469,35 +466,27 @@ def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:
 
 
 def report(result) -> str:
-    """The summary table and the closing lines printed after a sweep."""
-    summary, meta = result["summary"], result["meta"]
-    lines = [format_summary(summary), "",
-             f"{len(result['runs'])} runs in {meta['wall_s']:.1f} s; results in {result['output_dir']}"]
-    if meta["chunks_reused"]:
-        lines.append(f"resumed: {meta['chunks_reused']} finished chunk(s) reused, {meta['chunks_computed']} computed")
-    return "\n".join(lines + failure_lines(summary))
+    """What is printed after a sweep (:func:`lpjax.report.sweep_report`)."""
+    from lpjax.report import sweep_report
+
+    return sweep_report(result)
 
 
 def failure_lines(summary) -> list[str]:
-    """One line per kind of failed run in ``summary`` (numerical failures, MPNet planning failures):
-    such runs are never counted as successes, and are said so after the table."""
-    lines = []
-    for status, what in (("numerical_failure", "numerical failure"), ("planning_failure", "planning failure")):
-        count = int(summary[status].sum()) if status in summary else 0
-        if count:
-            lines.append(f"{count} run(s) ended in {what} (status {status})")
-    return lines
+    """One line per kind of failed run (:func:`lpjax.report.failure_lines`)."""
+    from lpjax.report import failure_lines as lines
+
+    return lines(summary)
 
 
-def format_summary(summary) -> str:
-    import pandas as pd
+def format_summary(summary, grid_keys: list[str] | None = None) -> str:
+    """The summary as a table of one line per grid point, within 100 columns."""
+    from lpjax.report import summary_table
+    from lpjax.results import IDENTITY_COLUMNS
 
-    shown = [c for c in summary.columns if c not in ("success_ci_low", "success_ci_high") and not c.endswith(("_rate", "_ci_low", "_ci_high"))]
-    table = summary[shown].copy()
-    table.insert(shown.index("success_pct") + 1, "success_95ci",
-                 [f"[{lo:.1f}, {hi:.1f}]" for lo, hi in zip(summary.success_ci_low, summary.success_ci_high)])
-    with pd.option_context("display.width", 250, "display.max_columns", 60, "display.float_format", "{:.4g}".format):
-        return table.to_string(index=False)
+    if grid_keys is None:
+        grid_keys = [c for c in summary.columns if "." in c or c in IDENTITY_COLUMNS]
+    return "\n".join(summary_table(summary, grid_keys))
 
 
 def _multirun(argv: list[str]) -> None:

@@ -29,7 +29,10 @@ def test_sweep_exactly_as_written(tmp_path):
         assert column in runs.columns, column
     assert runs.groupby("liveness.thresh").nominal.sum().tolist() == [1, 1, 1]
     assert (out / "config.yaml").exists() and (out / "meta.json").exists()
-    assert "success_pct" in result.stdout
+    # one table line per grid point, then each point's explanation, the times and the files written
+    assert "success %" in result.stdout and "point 2 (liveness.thresh=0.5): 4 of 4 runs" in result.stdout
+    assert "compile" in result.stdout and f"wrote {out}" in result.stdout
+    assert max(len(line) for line in result.stdout.splitlines()) <= 100
 
 
 def test_bad_value_is_one_line_exit_2_and_writes_nothing(tmp_path):
