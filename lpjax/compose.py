@@ -66,10 +66,11 @@ def check_overrides(points: list[GridPoint], group_options: dict[str, list[str]]
                 check_override(key, [override.value()], group_options)
 
 
-def compose_points(points: list[GridPoint]):
+def compose_points(points: list[GridPoint], resolve: bool = True):
     """Compose and validate every grid point's config before anything compiles (no JAX backend).
 
-    Returns [(cfg, hydra_cfg)]; raises :class:`~lpjax.schema.ConfigError` with one line.
+    Returns [(cfg, hydra_cfg)], ``cfg`` with its interpolations resolved unless ``resolve`` is
+    false (``--cfg`` shows them as written); raises :class:`~lpjax.schema.ConfigError` with one line.
     """
     from contextlib import nullcontext
 
@@ -93,7 +94,8 @@ def compose_points(points: list[GridPoint]):
                 composed = compose("config", overrides=point.overrides, return_hydra_config=True)
                 hydra_cfg = composed.hydra
                 cfg = OmegaConf.masked_copy(composed, [k for k in composed.keys() if k != "hydra"])
-                OmegaConf.resolve(cfg)
+                if resolve:
+                    OmegaConf.resolve(cfg)
             except (HydraException, OmegaConfBaseException) as error:
                 raise ConfigError(str(error).strip().splitlines()[0]) from None
             validate(cfg)

@@ -11,9 +11,14 @@ Every override is checked against the schema (``lpjax.schema``: types, ranges, c
 keys), each element of a sweep list on its own, then every grid point's composed config, before
 anything compiles: a bad value is one line on stderr and exit code 2, with nothing written.
 
+Hydra's flags (``--help``, ``--cfg job|hydra|all``, ``--info``, ``--shell-completion``) are
+:mod:`lpjax.cli`'s; what is printed after a run (per grid point how its runs ended and why, compile
+and run times, the files written) is :mod:`lpjax.report`'s.
+
 Outputs, in Hydra's run directory (``hydra.run.dir=...``): ``runs.parquet`` (one row per run),
 ``summary.csv`` (one row per grid point), ``config.yaml`` (the resolved config of each grid
-point), ``meta.json`` (versions, device, timings, chunks computed/reused) and, with
+point), ``meta.json`` (lpjax version and commit, Python and JAX versions, command, seed, device,
+compile and run times, chunks computed/reused) and, with
 ``record=[...]``, the recorded trajectories (``trajectories.npz``) and a top-down plot
 (``trajectories.png``). Results are written per chunk as they finish (``chunks/``, see
 ``lpjax.store``): rerunning the same command in the same directory resumes after a crash or a kill.
@@ -527,11 +532,12 @@ def _error_line(error: Exception) -> str | None:
     return None
 
 
-def run_command(prog: str, doc: str, argv: list[str] | None, body) -> int:
-    """The frame of lpjax's commands: ``-h``/``--help`` prints ``doc``; ``body(argv)`` runs and its
-    int is the exit code; a user error (config, store, Hydra grammar) is one line on stderr, exit 2."""
+def run_command(prog: str, doc: str, argv: list[str] | None, body, own_help: bool = False) -> int:
+    """The frame of lpjax's commands: ``-h``/``--help`` prints ``doc`` (unless ``own_help``: the body
+    answers it); ``body(argv)`` runs and its int is the exit code; a user error (config, store,
+    Hydra grammar) is one line on stderr, exit 2."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if any(a in ("-h", "--help") for a in argv):
+    if not own_help and any(a in ("-h", "--help") for a in argv):
         print(doc)
         return 0
     try:
@@ -545,16 +551,36 @@ def run_command(prog: str, doc: str, argv: list[str] | None, body) -> int:
 
 
 def _sweep(argv: list[str]) -> int:
-    if any(a in ("-m", "--multirun") for a in argv):
-        _multirun(argv)
+    from lpjax import cli
+
+    args = cli.parse(argv)
+    if args.help:
+        print(cli.help_text(__doc__))
         return 0
-    _, points = expand_overrides(argv)
+    if args.hydra_help:
+        print(cli.hydra_help())
+        return 0
+    if args.version:
+        print(cli.version_text())
+        return 0
+    if args.shell_completion:
+        return cli.shell_completion(args.overrides)
+    if args.cfg is not None or args.info is not None:
+        _, points = expand_overrides(args.overrides)
+        if args.cfg is not None:
+            print(cli.show_cfg(points, args.cfg, resolve=args.resolve, package=args.package))
+            return 0
+        return cli.show_info(points, args.info)
+    if args.multirun:
+        _multirun(["-m", *args.overrides])
+        return 0
+    _, points = expand_overrides(args.overrides)
     print(report(execute(points)))
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run_command("lpjax.sweep", __doc__, argv, _sweep)
+    return run_command("lpjax.sweep", __doc__, argv, _sweep, own_help=True)
 
 
 if __name__ == "__main__":
