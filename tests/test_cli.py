@@ -75,6 +75,15 @@ def test_recorded_groups_get_one_panel_each_with_their_own_scenario(tmp_path):
     result = execute([GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
                                  f"hydra.run.dir={tmp_path / 'one'}"], {})], quiet=True)
     one = Image.open(os.path.join(result["output_dir"], "trajectories.png")).size
+    # runs.parquet's start columns are where the rollout started: the first recorded step is within
+    # one step's motion of them (1e-3 m), far closer than the start jitter that tells the runs apart
+    runs = result["runs"]
+    with np.load(os.path.join(result["output_dir"], "trajectories.npz")) as arrays:
+        first = arrays["group0_position"][:, 0]  # (runs, robots, 3) after the first control step
+    starts = np.stack([runs[[f"start_{a}_{i}" for a in "xyz"]].to_numpy() for i in range(2)], axis=1)
+    assert np.abs(first - starts).max() < 1e-3
+    assert np.abs(starts[1] - starts[0]).max() > 5e-3  # run 1's jitter
+    assert "trajectories.png" in result["written"] and "trajectories.npz" in result["meta"]["outputs"]
     result = execute([GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
                                  f"hydra.run.dir={tmp_path / 'two'}", "scenario=intersection"], {"scenario": "intersection"}),
                       GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",

@@ -264,3 +264,58 @@ def test_summary_table_fits_100_columns():
     wide = summary.assign(**{"a.very.long.swept.key.name": ["x" * 40, "y" * 40]})
     lines = report.summary_table(wide, ["liveness.thresh", "a.very.long.swept.key.name"])
     assert max(map(len, lines)) <= report.WIDTH and any("a.very.long.swept.key.name=" + "x" * 40 in l for l in lines)
+
+
+def test_collision_geometry_names_the_robot_and_the_obstacle():
+    from lpjax.plots import collision_geometry
+
+    centers, radii = np.array([[0.0, 2.0, 0.0], [1.0, 2.0, 0.0]]), np.array([0.25, 0.25])
+    position = np.array([[0.5, 1.0, 0.0], [0.9, 1.68, 0.0]])  # robot 1 is 0.085 from obstacle 1's surface
+    found = collision_geometry(position, centers, radii, 0.1, obstacle=True, robot=True)
+    assert found["obstacle"][:2] == (1, 1) and found["obstacle"][2] < 0
+    assert found["robot"][:2] == (0, 1) and found["robot"][2] == pytest.approx(np.hypot(0.4, 0.68))
+    # a replayed robot is not the one that hit
+    assert collision_geometry(position, centers, radii, 0.1, True, False, exclude=1)["obstacle"][0] == 0
+
+
+def test_plot_tells_runs_apart_and_marks_how_each_ended(tmp_path):
+    """Two recorded runs: each its own colour, robots by line style, the collision and the touched
+    obstacle marked, the legend saying how each run ended."""
+    import collections
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from lpjax import plots
+
+    cfg = _cfg()  # the doorway: spheres of 0.25 at y = 2, obstacle 3 at x = 0.9
+    steps = 6
+    position = np.zeros((2, steps, 2, 3))
+    position[:, :, 0, 0] = 0.25
+    position[:, :, 1, 0] = np.linspace(0.75, 0.75, steps)
+    position[:, :, 1, 1] = np.linspace(0.0, 1.70, steps)  # run 0: robot 1 ends 0.07 m from obstacle 3's surface
+    position[1, :, 1, 1] = np.linspace(0.0, 3.0, steps)
+    position[1, :, 0, 1] = np.linspace(0.0, 3.0, steps)
+    arrived = np.zeros((2, steps, 2), bool)
+    arrived[1, -1] = True
+    Record = collections.namedtuple("Record", "position arrived status")
+    record = {"records": Record(position, arrived, np.zeros((2, steps), np.int32)), "run": np.array([0, 1]),
+              "cfg": __import__("omegaconf").OmegaConf.create(cfg),
+              "rows": pd.DataFrame({"run": [0, 1], "point": [0, 0], "nominal": [True, False],
+                                    "status": ["collision", "success"], "event_step": [steps - 1, steps - 1],
+                                    "obstacle_collision": [True, False], "robot_collision": [False, False],
+                                    "arrival_time_0": [math.nan, 0.12], "arrival_time_1": [math.nan, 0.12]})}
+    fig, ax = plt.subplots()
+    plots._panel(ax, record, record["cfg"], [c for i, c in enumerate(plt.get_cmap("tab10").colors) if i != 3], False)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels[0] == "run 0 (nominal): collision at 0.12 s: robot 1 (R1) into obstacle 3"
+    assert labels[1] == "run 1: success at 0.12 s (robot 0 0.12 s, robot 1 0.12 s)"
+    assert {"robot 0 (R2)", "robot 1 (R1)", "start", "goal"} <= set(labels) and "timed out (last position)" not in labels
+    lines = ax.get_lines()
+    assert len({line.get_color() for line in lines if line.get_linestyle() == "-" and len(line.get_xdata()) == steps}) == 2
+    assert any(t.get_text() == "obstacle 3" for t in ax.texts)  # the touched obstacle is named
+    plt.close(fig)
+    plots.plot_trajectories(str(tmp_path / "t.png"), [record])
+    assert (tmp_path / "t.png").stat().st_size > 10_000
