@@ -6,10 +6,13 @@ segments -- are stepped once by pyrvo and by ``lpjax.baselines.orca``; the ORCA 
 order, point, direction), the obstacle processing and the new velocities are compared.
 
 Float32 agreement: XLA on CPU contracts a*b + c into fused multiply-adds, RVO2's build does
-not, so in this process values differ by float32 rounding (lines to ~1e-6) and the
-ill-conditioned linearProgram3 optimum may move along its optimal face (its objective, the
-largest penetration, agrees). With contraction off (``--xla_cpu_max_isa=AVX``, x86 only)
-the same comparison is run in a subprocess and must be bit-exact.
+not, so in this process values differ by float32 rounding (lines to ~1e-6). Where
+linearProgram3 runs, RVO2's own float32 velocity carries the error of its bisector
+representation (crossing points far away), and the optimum may move along its optimal face:
+the default path (well-conditioned bisectors) is compared by its objective, the largest
+penetration, to within twice RVO2's own error of it (RVO2's against our float64 optimum). With contraction off (``--xla_cpu_max_isa=AVX``,
+x86 only) the same comparison is run in a subprocess with ``rvo2_bisectors=True`` (RVO2's
+bisectors and rounding) and must be bit-exact.
 """
 
 from __future__ import annotations
@@ -134,7 +137,7 @@ def pyrvo_step(scenes: dict, b: int, max_neighbors: int):
     return sim, velocities, lines
 
 
-def jax_step(scenes: dict, max_neighbors: int, dtype):
+def jax_step(scenes: dict, max_neighbors: int, dtype, rvo2_bisectors: bool = False):
     """The batch through jit(vmap(orca_step)) in ``dtype``; returns (ORCAResult, Obstacles)."""
     capacity = OBSTACLE_CAPACITY if any(scenes["polygons"]) else 1
     obstacle_sets = [orca.process_obstacles(p, capacity=capacity, dtype=dtype) for p in scenes["polygons"]]
@@ -148,7 +151,9 @@ def jax_step(scenes: dict, max_neighbors: int, dtype):
         time_step=scenes["time_step"],
     )
     params = jax.tree.map(lambda x: jnp.asarray(x, dtype), params)
-    step = jax.jit(jax.vmap(lambda p, v, q, o, prm: orca.orca_step(p, v, q, o, prm, max_neighbors)))
+    step = jax.jit(jax.vmap(
+        lambda p, v, q, o, prm: orca.orca_step(p, v, q, o, prm, max_neighbors, rvo2_bisectors=rvo2_bisectors)
+    ))
     cast = lambda x: jnp.asarray(x, dtype)
     result = step(cast(scenes["positions"]), cast(scenes["velocities"]), cast(scenes["prefs"]), obstacles, params)
     return jax.device_get(result), obstacle_sets
@@ -162,9 +167,9 @@ def penetration(lines: np.ndarray, velocity, first: int = 0) -> float:
     return float(np.max(d[:, 0] * (p[:, 1] - velocity[1]) - d[:, 1] * (p[:, 0] - velocity[0])))
 
 
-def compare(scenes: dict, groups: dict, max_neighbors: int, dtype) -> dict:
+def compare(scenes: dict, groups: dict, max_neighbors: int, dtype, rvo2_bisectors: bool = False) -> dict:
     """The batch through JAX and pyrvo: a report per group of scenes, and the JAX result."""
-    result, obstacle_sets = jax_step(scenes, max_neighbors, dtype)
+    result, obstacle_sets = jax_step(scenes, max_neighbors, dtype, rvo2_bisectors)
     reports = {name: group_report(scenes, indices, result, obstacle_sets, max_neighbors) for name, indices in groups.items()}
     reports["result"] = result
     return reports
@@ -375,7 +380,8 @@ EXACT_FLAG = "--xla_cpu_max_isa=AVX"
 
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="XLA ISA flag is x86-only")
 def test_bit_exact_with_rvo2_without_fused_multiply_add():
-    """Without FMA contraction the float32 path reproduces RVO2 exactly: lines and velocities."""
+    """Without FMA contraction the float32 path with ``rvo2_bisectors=True`` reproduces RVO2
+    exactly: lines and velocities (the subprocess passes the flag: this checks RVO2's bits)."""
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " " + EXACT_FLAG).strip(), JAX_PLATFORMS="cpu")
     completed = subprocess.run(
         [sys.executable, __file__, "--exact"], env=env, capture_output=True, text=True, timeout=600, check=False
@@ -390,7 +396,7 @@ def test_bit_exact_with_rvo2_without_fused_multiply_add():
 
 
 # ---------------------------------------------------------------------------------------------
-# properties (float64 path)
+# properties (the float64 path; float32 speeds)
 
 
 def _lines_of(result, b, i):
@@ -441,6 +447,27 @@ def test_velocity_properties_and_lp3_optimality():
             assert outer - 1e-9 <= objective <= inner + 1e-9
             checked += 1
     assert checked >= 50
+
+
+def test_float32_speeds_stay_in_the_disc_to_rounding():
+    """The default float32 path keeps |v| <= max_speed up to linearProgram1's rounding: the
+    result is the clipped preferred velocity (a few roundings of r) or a point p + t d on the
+    circle of a line given by (p, d), whose |.|^2 is r^2 plus the discriminant's rounding, a few
+    eps max(|p|^2, r^2): p is one of the agent's line points, or a bisector's point nearest the
+    origin (|p| <= r where it meets the disc). So |v| <= r (1 + 4 eps) + 2 eps max |p|^2 / r over
+    the agent's lines (here |p| / r reaches 6, at max_speed down to 0.05: RVO2's own float32
+    speed exceeds r by 5e-5 r there). With RVO2's bisectors (through crossing points far away)
+    this fails for 14 agents of the sample, by up to 260 times the margin."""
+    result = sample(np.float32)["result"]
+    eps = float(np.finfo(np.float32).eps)
+    scenes, _ = combined_scenes(*SAMPLE)
+    max_speed = scenes["max_speed"].astype(np.float64)
+    speed = np.linalg.norm(np.asarray(result.velocity, np.float64), axis=-1)
+    point = np.asarray(result.lines.point, np.float64)
+    built = np.arange(point.shape[2]) < np.asarray(result.lines.count)[..., None]
+    point_sq = np.where(built, np.sum(point**2, axis=-1), 0.0).max(axis=-1)
+    bound = max_speed * (1 + 4 * eps) + 2 * eps * point_sq / max_speed
+    assert np.all(speed <= bound), np.max((speed - max_speed) / (bound - max_speed))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -740,7 +767,7 @@ def test_bad_obstacles_raise_clear_errors():
 if __name__ == "__main__" and "--exact" in sys.argv:
     # run by test_bit_exact_with_rvo2_without_fused_multiply_add in a process with FMA off
     jax.config.update("jax_enable_x64", True)
-    reports = compare(*combined_scenes(150, 100), MAX_NEIGHBORS, np.float32)
+    reports = compare(*combined_scenes(150, 100), MAX_NEIGHBORS, np.float32, rvo2_bisectors=True)
     reports = [reports["agents"], reports["obstacles"]]
     for report in reports:
         report.pop("objectives")

@@ -5,7 +5,8 @@ in the speed disc, preferred velocities uniform in a disc of 1.5 max_speed (so s
 clipped); radius 0.3 m, neighbor_dist 5 m, max_neighbors 10 (crowds of 12 or more have more
 agents in range than slots), time_horizon 2 s, max_speed 1 m/s, time_step 0.1 s, no obstacles.
 Many pairs overlap, so colliding-pair lines and linearProgram3 are common. Each crowd is padded
-to 16 agents with ``agent_mask``, so every step runs one compiled program per dtype.
+to 16 agents with ``agent_mask``, so every step runs one compiled program per dtype and
+``rvo2_bisectors``.
 
 Oracles. ``pyrvo`` is RVO2 itself, in float32. :func:`rvo2_step` below is RVO2's agent step
 written out scalar by scalar in a chosen number type: in float32 it reproduces pyrvo bit for
@@ -27,19 +28,20 @@ down to EPSILON, so there is no small a-priori bound on the rounding of a veloci
 below are twice the largest deviation measured over the slow sample (32,400 agents, max_neighbors
 10 and 16) and far below what a wrong line or branch gives.
 
-* float64 (bisectors through their point nearest the origin, the default): within 1e-12 m/s
-  of the exact run (measured 49 eps64 = 1.1e-14); so within pyrvo's own error + 1e-12 of pyrvo.
-* float32 with ``rvo2_bisectors=False``: within 128 eps32 = 1.5e-5 m/s of exact (measured 64).
-* float32 default (RVO2's bisectors and rounding, but XLA contracts a*b + c into fused
-  multiply-adds and RVO2 does not, so single roundings differ): within 128 eps32 max(1, cond)
-  of exact, like pyrvo itself (measured 64 and 46), so within twice that of pyrvo (measured 91).
-  Without FMA it is pyrvo bit for bit (the slow subprocess test).
+* float64 (default: bisectors through their point nearest the origin): within 1e-12 m/s of
+  the exact run (measured 49 eps64 = 1.1e-14); so within pyrvo's own error + 1e-12 of pyrvo.
+* float32 (default): within 128 eps32 = 1.5e-5 m/s of exact (measured 64).
+* float32 with ``rvo2_bisectors=True`` (RVO2's bisectors and rounding, but XLA contracts
+  a*b + c into fused multiply-adds and RVO2 does not, so single roundings differ): within
+  128 eps32 max(1, cond) of exact, like pyrvo itself (measured 64 and 46), so within twice that
+  of pyrvo (measured 91). Without FMA it is pyrvo bit for bit (the slow subprocess test).
 * Speed: |v| <= max_speed (1 + 128 eps), derived: the result is either the clipped preferred
   velocity (two roundings) or linearProgram1's end point p + t d on the circle, whose |.|^2 is
   r^2 plus the discriminant's rounding, a few eps |p|^2; line points here have |p| <= 8 m/s
   (|v| <= 1, |u| <= 2 r / time_step + |w| <= 14), so |v| - r <= 2 eps |p|^2 / r <= 128 eps r
-  (measured: 2 eps64, 3.2 eps32). RVO2's bisectors break it: pyrvo reaches 1.05 max_speed and
-  the default float32 path 1.73 in the slow sample (0.64 m/s from exact).
+  (measured: 2 eps64, 3.2 eps32), for both default paths. RVO2's bisectors break it: pyrvo
+  reaches 1.05 max_speed and the float32 path with ``rvo2_bisectors=True`` (and FMA) 1.73 in
+  the slow sample (0.64 m/s from exact).
 """
 
 from __future__ import annotations
@@ -68,7 +70,7 @@ EXACT_DIGITS = 50
 EPS32, EPS64 = float(np.finfo(np.float32).eps), float(np.finfo(np.float64).eps)
 
 F64_TOLERANCE = 1e-12 * MAX_SPEED
-F32_STABLE_TOLERANCE = 128 * EPS32 * MAX_SPEED
+F32_TOLERANCE = 128 * EPS32 * MAX_SPEED
 F32_RVO2_FACTOR = 128 * EPS32 * MAX_SPEED  # times max(1, cond); twice that between two float32 runs
 SPEED_SLACK = 128  # eps of the dtype, relative to max_speed
 
@@ -293,7 +295,7 @@ def rvo2_step(scene, number: str, max_neighbors: int = MAX_NEIGHBORS):
 # the JAX step through the public API, padded (one compiled program per dtype and flag)
 
 
-def jax_velocities(scene, dtype, rvo2_bisectors=None, max_neighbors: int = MAX_NEIGHBORS) -> np.ndarray:
+def jax_velocities(scene, dtype, rvo2_bisectors: bool = False, max_neighbors: int = MAX_NEIGHBORS) -> np.ndarray:
     """orca.step_velocities on the padded crowd: (k, 2) [m/s] as float64."""
     positions, velocities, prefs, mask = padded(scene)
     out = orca.step_velocities(
@@ -315,7 +317,8 @@ _CACHE: dict = {}
 
 
 def fuzz(seed: int, count: int, max_neighbors: int = MAX_NEIGHBORS) -> dict:
-    """Every crowd through pyrvo, the float32 and exact oracles and the three JAX paths."""
+    """Every crowd through pyrvo, the float32 and exact oracles and the three JAX paths (the two
+    defaults, float64 and float32, and float32 with RVO2's bisectors)."""
     key = (seed, count, max_neighbors)
     if key in _CACHE:
         return _CACHE[key]
@@ -332,9 +335,9 @@ def fuzz(seed: int, count: int, max_neighbors: int = MAX_NEIGHBORS) -> dict:
                 float32_oracle=rvo2_step(scene, "float32", max_neighbors)[0],
                 exact=exact,
                 cond=cond,
-                jax64=jax_velocities(scene, np.float64, None, max_neighbors),
-                jax32=jax_velocities(scene, np.float32, None, max_neighbors),
-                jax32_stable=jax_velocities(scene, np.float32, False, max_neighbors),
+                jax64=jax_velocities(scene, np.float64, max_neighbors=max_neighbors),
+                jax32=jax_velocities(scene, np.float32, max_neighbors=max_neighbors),
+                jax32_rvo2=jax_velocities(scene, np.float32, rvo2_bisectors=True, max_neighbors=max_neighbors),
             )
         )
     _CACHE[key] = rows
@@ -369,15 +372,16 @@ def check(rows, max_neighbors: int):
     jax64_error = deviation(rows, "jax64", "exact")
     assert jax64_error.max() <= F64_TOLERANCE, jax64_error.max()
     assert np.all(deviation(rows, "jax64", "pyrvo") <= pyrvo_error + F64_TOLERANCE)
-    stable32_error = deviation(rows, "jax32_stable", "exact")
-    assert stable32_error.max() <= F32_STABLE_TOLERANCE, stable32_error.max()
-    rvo2_32 = deviation(rows, "jax32", "exact")
+    jax32_error = deviation(rows, "jax32", "exact")
+    assert jax32_error.max() <= F32_TOLERANCE, jax32_error.max()
+    # with RVO2's bisectors: RVO2's rounding (its error bound), not the exact result
+    rvo2_32 = deviation(rows, "jax32_rvo2", "exact")
     assert np.all(rvo2_32 <= bound), (rvo2_32 / bound).max()
-    against_pyrvo = deviation(rows, "jax32", "pyrvo")
+    against_pyrvo = deviation(rows, "jax32_rvo2", "pyrvo")
     assert np.all(against_pyrvo <= 2 * bound), (against_pyrvo / bound).max()
-    for name, eps in (("jax64", EPS64), ("jax32_stable", EPS32), ("exact", EPS64)):
+    for name, eps in (("jax64", EPS64), ("jax32", EPS32), ("exact", EPS64)):
         assert speeds(rows, name).max() <= MAX_SPEED * (1 + SPEED_SLACK * eps), name
-    paths = ("jax32", "jax32_stable", "jax64")
+    paths = ("jax32_rvo2", "jax32", "jax64")
     matched = lambda a: sum(bool(np.all(np.abs(r[a] - r["pyrvo"]) <= 1e-5)) for r in rows)
     return dict(
         crowds=len(rows),
@@ -415,8 +419,9 @@ def test_float32_fidelity_needs_the_exact_reference():
 
 @pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="XLA ISA flag is x86-only")
 @pytest.mark.slow
-def test_float32_default_is_pyrvo_bit_for_bit_without_fma():
-    """Without FMA contraction the default float32 path is RVO2's arithmetic on these crowds."""
+def test_float32_with_rvo2_bisectors_is_pyrvo_bit_for_bit_without_fma():
+    """Without FMA contraction the float32 path with ``rvo2_bisectors=True`` is RVO2's
+    arithmetic on these crowds."""
     env = dict(os.environ, XLA_FLAGS=(os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX").strip(),
                JAX_PLATFORMS="cpu")
     completed = subprocess.run(
@@ -457,8 +462,8 @@ def test_speed_stays_in_the_disc_float64(scene):
 
 @SPEED_EXAMPLES
 @given(crowd_strategy())
-def test_speed_stays_in_the_disc_float32_without_rvo2s_bisectors(scene):
-    speed = np.linalg.norm(jax_velocities(scene, np.float32, rvo2_bisectors=False), axis=1)
+def test_speed_stays_in_the_disc_float32(scene):
+    speed = np.linalg.norm(jax_velocities(scene, np.float32), axis=1)
     assert speed.max() <= MAX_SPEED * (1 + SPEED_SLACK * EPS32), speed.max() - MAX_SPEED
 
 
@@ -476,8 +481,10 @@ def test_step_velocities_is_jitted_at_the_api():
 
 
 if __name__ == "__main__" and "--exact" in sys.argv:
-    # run by test_float32_default_is_pyrvo_bit_for_bit_without_fma with FMA contraction off
+    # run by test_float32_with_rvo2_bisectors_is_pyrvo_bit_for_bit_without_fma with FMA contraction off
     jax.config.update("jax_enable_x64", True)
     sample = crowds(seed=4, count=300)
-    exact = sum(bool(np.array_equal(jax_velocities(s, np.float32), pyrvo_step(s))) for s in sample)
+    exact = sum(
+        bool(np.array_equal(jax_velocities(s, np.float32, rvo2_bisectors=True), pyrvo_step(s))) for s in sample
+    )
     print(json.dumps({"crowds": len(sample), "bit_exact": exact}))

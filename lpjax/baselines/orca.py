@@ -1,4 +1,7 @@
-"""ORCA as the RVO2 library (2.0.x, ``snape/RVO2``) computes it, in JAX; plus the paper's adapted "ORCA".
+"""RVO2's ORCA (the RVO2 library 2.0.x, ``snape/RVO2``) in JAX; plus the paper's adapted "ORCA".
+
+RVO2's algorithm, step for step (below); one representation differs by default: linearProgram3's
+bisector lines (step 4), for precision. ``rvo2_bisectors=True`` restores RVO2's own.
 
 One ORCA step, for every agent A at once (``jax.vmap`` over agents; all agents use the
 step-start states, as RVO2's ``doStep`` does):
@@ -21,16 +24,23 @@ step-start states, as RVO2's ``doStep`` does):
 4. linearProgram2 from the preferred velocity (clipped to the speed disc) over the lines in
    order (obstacle lines first); if it fails at line i, linearProgram3 from i: minimise the
    largest penetration of the agent lines with bisector lines, the obstacle lines kept hard.
-   RVO2 passes each bisector through the point where its two lines cross, which for nearly
-   anti-parallel lines is far away and costs linearProgram1 all its float32 precision (RVO2's
-   own velocity then errs by ~eps |X|^2 / max_speed and may leave the speed disc); by default
-   only float32 does so here (``rvo2_bisectors``, :func:`_linear_program3`).
+   The bisectors are RVO2's lines, but RVO2 passes each through the point X where its two
+   lines cross, which for nearly anti-parallel lines (an agent squeezed between neighbours on
+   opposite sides) is far away (|X| / max_speed up to ~6e3 in dense overlapping crowds) and
+   costs linearProgram1 all its float32 precision: RVO2's own velocity then errs by
+   ~eps |X|^2 / max_speed and may leave the speed disc (pyrvo, measured on the dense crowds of
+   ``tests/test_orca_fuzz.py``: up to 0.05 m/s from the exact-arithmetic result and 1.05
+   max_speed). Here each bisector is given by its point nearest the origin instead, computed
+   without X (:func:`_linear_program3`): the same line, so the same program and result in
+   exact arithmetic, well-conditioned in floating point. ``rvo2_bisectors=True`` (static) uses
+   RVO2's crossing point.
 
 Lines are points and unit directions; the permitted half-plane is on the left of each directed
 line (line i is violated by v when det(d_i, p_i - v) > 0). RVO2's epsilon (1e-5) and its
 comparisons (strict or not), branch order and tie-breaking are kept, and its vector arithmetic
 is mimicked (a vector divided by a scalar is multiplied by the reciprocal, as RVO2's ``Vector2``
-does), so that float32 inputs reproduce RVO2's float computation closely.
+does), so that float32 inputs reproduce RVO2's float computation of the lines and of
+linearProgram1/2 (and, with ``rvo2_bisectors=True``, of linearProgram3).
 
 Shapes are fixed: agent lines occupy ``max_neighbors`` slots, obstacle lines one slot per
 (processed) obstacle edge; the lines actually built sit compacted in the first ``count`` slots
@@ -39,17 +49,20 @@ Shapes are fixed: agent lines occupy ``max_neighbors`` slots, obstacle lines one
 member costs, and linearProgram3 costs nothing unless some member needs it.
 
 Dtype: everything is computed in the dtype of ``positions`` (parameters are cast to it).
-float32 inputs follow RVO2's float arithmetic operation for operation: bit for bit where XLA
-does not contract a*b + c into fused multiply-adds (``XLA_FLAGS=--xla_cpu_max_isa=AVX`` on
-x86); by default XLA's CPU backend does, so lines differ from RVO2's by float32 rounding
-(~1e-6), which linearProgram3's far bisector points -- ill-conditioned in float32, in RVO2
-too -- can amplify in the velocity to ~1e-2 m/s and beyond the speed disc, as RVO2's own
-error is (``tests/test_orca_fuzz.py`` measures both against the algorithm in exact
-arithmetic). ``rvo2_bisectors=False`` removes that amplification (float32 velocities within
-~1e-5 m/s of exact). float64 inputs (with ``jax_enable_x64``) run the same algorithm in
-double precision with the well-conditioned bisectors: within ~1e-14 m/s of the algorithm's
-exact result, so they agree with RVO2 to RVO2's float32 error (~1e-6 relative on lines and
-linearProgram2 velocities, more where its bisectors are ill-conditioned).
+Accuracy, measured against RVO2's algorithm in exact arithmetic on dense overlapping crowds
+(``tests/test_orca_fuzz.py``, max_speed 1 m/s): float32 velocities within 7.6e-6 m/s of it
+and speeds at most max_speed (1 + 2.3e-7); float64 (with ``jax_enable_x64``) within 1.1e-14
+m/s. RVO2 itself (float32, its bisectors) is off by up to 0.05 m/s there, so agreement with
+pyrvo where linearProgram3 runs with far crossing points is RVO2's error, not ours; lines and
+linearProgram2 velocities agree with RVO2 to float32 rounding (~1e-6 relative) in either dtype.
+
+RVO2's rounding (``rvo2_bisectors=True``): float32 inputs then follow RVO2's float arithmetic
+operation for operation, bit for bit where XLA does not contract a*b + c into fused
+multiply-adds (``XLA_FLAGS=--xla_cpu_max_isa=AVX`` on x86; ``tests/test_orca.py`` and
+``tests/test_orca_fuzz.py`` check it). With XLA's default flags its CPU backend does contract,
+so single roundings differ from RVO2's, and the far crossing points amplify them differently:
+measured up to 0.64 m/s from exact and speeds up to 1.73 max_speed (neither RVO2's bits nor
+its speed bound); use it only to reproduce RVO2 bit for bit, with the flag.
 
 The public step and command functions are jitted (``max_neighbors`` and ``rvo2_bisectors``
 static); :func:`process_obstacles` and :func:`disc_polygons` are numpy, run once per scene.
@@ -494,8 +507,9 @@ def _linear_program3(point, direction, count, num_obstacle_lines, begin, radius,
     size |p|^2: an error of eps |p|^2 [m^2/s^2] (float32: 1e-7 |p|^2), which can move the
     result anywhere along the bisector and out of the disc. ``rvo2_bisectors`` (static) keeps
     RVO2's crossing point (bit-exact with RVO2 in float32 without FMA, and its error with it);
-    otherwise the bisector is given by its point nearest the origin, computed without the
-    crossing point: the same line, so the same program in exact arithmetic.
+    otherwise (the public functions' default) the bisector is given by its point nearest the
+    origin, computed without the crossing point: the same line, so the same program in exact
+    arithmetic.
     """
     slots = jnp.arange(point.shape[0])
     is_obstacle = slots < num_obstacle_lines
@@ -823,11 +837,6 @@ def _solve(lines: ORCALines, pref_velocity, max_speed, rvo2_bisectors: bool):
 # public API
 
 
-def _rvo2_bisectors(dtype, rvo2_bisectors: bool | None) -> bool:
-    # float32 is RVO2's own precision: keep its rounding unless asked not to
-    return bool(jnp.dtype(dtype) == jnp.float32) if rvo2_bisectors is None else bool(rvo2_bisectors)
-
-
 # Jitted at the API (static: the integer and flag arguments), so that a per-step call from
 # Python costs one dispatch after the first call per shape and dtype.
 @functools.partial(jax.jit, static_argnames=("max_neighbors", "rvo2_bisectors"))
@@ -840,7 +849,7 @@ def orca_step(
     max_neighbors: int,
     agent_mask: Array | None = None,
     *,
-    rvo2_bisectors: bool | None = None,
+    rvo2_bisectors: bool = False,
 ) -> ORCAResult:
     """One RVO2 step for n agents: lines, new velocities, diagnostics (see :class:`ORCAResult`).
 
@@ -850,10 +859,11 @@ def orca_step(
     ``max_neighbors`` (static int); ``agent_mask`` (n,) bool: agents that exist (others are
     nobody's neighbour; their own result is computed but meaningless). Computed in the dtype of
     ``positions``. ``rvo2_bisectors`` (static): how linearProgram3 places its bisector lines
-    (see :func:`_linear_program3`): True as RVO2 does (its float rounding, bit for bit in
-    float32 without FMA), False by their point nearest the origin (the same lines, without
-    RVO2's cancellation: velocities within the speed disc to rounding); None (default): True
-    for float32 inputs, False otherwise.
+    (see :func:`_linear_program3`): False (default) by their point nearest the origin (the
+    same lines, without RVO2's cancellation: velocities within ~1e-5 m/s (float32) / 1e-14
+    m/s (float64) of the algorithm's exact result, and in the speed disc to rounding); True
+    through the crossing point of their two lines, as RVO2 does (RVO2's float arithmetic, bit
+    for bit in float32 without FMA contraction, and its error with it).
     """
     positions = jnp.asarray(positions)
     dtype = positions.dtype if jnp.issubdtype(positions.dtype, jnp.floating) else jnp.float32
@@ -878,7 +888,7 @@ def orca_step(
             point=jnp.asarray(obstacles.point, dtype), direction=jnp.asarray(obstacles.direction, dtype)
         )
     agent_mask = jnp.ones((n,), bool) if agent_mask is None else jnp.asarray(agent_mask, bool)
-    bisectors = _rvo2_bisectors(dtype, rvo2_bisectors)
+    bisectors = bool(rvo2_bisectors)
 
     def one(agent):
         lines, num_agents, num_obstacles = _lines_of_agent(
@@ -904,7 +914,7 @@ def step_velocities(
     max_speed,
     time_step,
     agent_mask: Array | None = None,
-    rvo2_bisectors: bool | None = None,
+    rvo2_bisectors: bool = False,
 ) -> Array:
     """RVO2's new velocities (n, 2) [m/s] for agents without obstacles (jitted).
 
@@ -936,7 +946,7 @@ def step_velocities_with_obstacles(
     max_speed,
     time_step,
     agent_mask: Array | None = None,
-    rvo2_bisectors: bool | None = None,
+    rvo2_bisectors: bool = False,
 ) -> Array:
     """:func:`step_velocities` with RVO2 polygon obstacles (from :func:`process_obstacles`; None:
     none); time_horizon_obst [s] is the obstacles' horizon. Jitted."""
@@ -980,7 +990,7 @@ def preferred_velocity(position: Array, goal: Array, preferred_speed, taper_dist
     return jnp.where(distance > 0, offset * (speed / safe), jnp.zeros_like(offset))
 
 
-@functools.partial(jax.jit, static_argnames=("max_neighbors",))
+@functools.partial(jax.jit, static_argnames=("max_neighbors", "rvo2_bisectors"))
 def orca_velocity_command(
     positions: Array,
     velocities: Array,
@@ -991,6 +1001,8 @@ def orca_velocity_command(
     preferred_speed,
     taper_distance,
     max_neighbors: int = 10,
+    *,
+    rvo2_bisectors: bool = False,
 ) -> ORCAResult:
     """ORCA velocity commands for the k robots of one run (an :class:`ORCAResult`; use ``.velocity``).
 
@@ -1002,6 +1014,8 @@ def orca_velocity_command(
     Each robot's velocity input is its measured planar velocity (what RVO2 calls the agent's
     current velocity); its preferred velocity is :func:`preferred_velocity` with
     ``params.time_step`` (the control period). Robots not present get a zero command.
+    ``rvo2_bisectors`` (static): see :func:`orca_step`; with two robots no agent has two agent
+    lines, so linearProgram3 builds no bisector and the choice does not change the command.
 
     ORCA assumes each new velocity is reached within the step; flown through
     :func:`velocity_tracking_force` it is reached with the velocity loop's lag (m / Kd, 0.55 s
@@ -1017,7 +1031,7 @@ def orca_velocity_command(
     pref = jax.vmap(lambda p, g: preferred_velocity(p, g, preferred_speed, taper_distance, params.time_step))(
         xy, goals_xy
     )
-    result = orca_step(xy, vxy, pref, obstacles, params, max_neighbors, present)
+    result = orca_step(xy, vxy, pref, obstacles, params, max_neighbors, present, rvo2_bisectors=rvo2_bisectors)
     velocity = jnp.where(present[:, None], result.velocity, 0.0)
     return result._replace(velocity=velocity)
 
