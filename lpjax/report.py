@@ -322,8 +322,8 @@ def _render(columns) -> list[str]:
 def header(cfg, total_runs: int, points: int) -> list[str]:
     """What ran: scenario, controller, preset, runs (the nominal one and the perturbed), steps."""
     runs = int(_node(cfg, "mc.runs"))
-    what = (f"{_node(cfg, 'scenario.name')} · {_node(cfg, 'controller.name')} · fidelity={_node(cfg, 'fidelity.name')}"
-            if points == 1 else f"{points} grid points")
+    names = (_node(cfg, "scenario.name"), _node(cfg, "controller.name"), _node(cfg, "fidelity.name"))
+    what = "{} · {} · fidelity={}".format(*names) if points == 1 else f"{points} grid points"
     perturbed = "run 1" if runs == 1 else f"runs 1-{runs}"
     per_point = f"run 0 nominal + {perturbed} perturbed (mc.runs={runs})" if points == 1 else \
         "each: run 0 nominal + mc.runs perturbed"
