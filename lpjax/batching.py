@@ -10,8 +10,15 @@ the GPUs) each chunk's runs are split evenly over them: every device runs the sa
 program on its share, all dispatched before any is waited for, with no communication. A run's
 result does not depend on the batch it is in, so results do not depend on the device count
 either. (An SPMD program -- ``shard_map`` or sharded ``jit`` -- was measured here to round some
-operations differently from the single-device one.) The chunk is rounded up to a multiple of the
-device count.
+operations differently from the single-device one.)
+
+Each device's share is rounded up to a multiple of :data:`LANES` runs. XLA vectorizes the batched
+program across runs; with the default flags (FMA contraction on) the lanes of a vector loop and
+those of a shorter remainder loop can round a * b + c differently, so a run's bits depended on
+how many runs shared its program (measured: doorway, 400 steps, one device, the same 9 runs in
+batches of 9, 17, 18, 24, 32 and 42 gave identical rows, in batches of 20 and 21 other ones). With
+every share a whole number of vector widths, every run is computed by the same instructions
+whatever ``mc.runs``, ``mc.chunk``, the device count or the shard split (tests/test_determinism.py).
 """
 
 from __future__ import annotations
@@ -56,10 +63,16 @@ def simulate_chunk(seeds, noises, nominal, scenario: Scenario, params: SimParams
 InputsFn = Callable[[np.ndarray, np.ndarray, np.ndarray], RunInputs]
 
 
+#: Each device's share of a chunk is a multiple of this many runs: a whole number of SIMD widths
+#: (16 float32 lanes in an AVX-512 register, 8 in AVX2), so that no run falls in a remainder loop.
+LANES = 16
+
+
 def device_shares(chunk: int, total: int, width: int) -> tuple[int, int]:
-    """The compiled batch size for ``chunk`` requested runs of ``total`` over ``width`` devices
-    (rounded up so that every device gets the same number of runs), and each device's share."""
+    """The compiled batch size for ``chunk`` requested runs of ``total`` over ``width`` devices, and
+    each device's share: the runs split evenly, each share rounded up to a multiple of :data:`LANES`."""
     share = -(-max(1, min(chunk, total)) // width)
+    share = -(-share // LANES) * LANES
     return share * width, share
 
 
@@ -86,13 +99,16 @@ def iterate_chunks(
     total = len(seeds)
     targets = shard_devices(devices)
     width = len(targets)
+    step = max(1, min(chunk, total))  # new runs per chunk; the compiled batch may hold more (padding)
     chunk, share = device_shares(chunk, total, width)
-    step = min(chunk, total)
     placed_scenario = {}
     for start in range(0, total, step):
         stop = min(start + step, total)
         index = np.arange(start, start + chunk).clip(max=total - 1)  # pad with the last run
-        inputs = None if run_inputs is None else run_inputs(seeds[index], noises[index], nominal[index])
+        inputs = None
+        if run_inputs is not None:  # computed for the chunk's own runs only, then padded the same way
+            planned = run_inputs(seeds[start:stop], noises[start:stop], nominal[start:stop])
+            inputs = jax.tree.map(lambda x: np.asarray(x)[np.minimum(index - start, stop - start - 1)], planned)
         host = (seeds[index], noises[index], nominal[index], jax.tree.map(lambda x: np.asarray(x)[index], params),
                 inputs)
         parts = []

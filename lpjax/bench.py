@@ -125,7 +125,8 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "early_exit": config.early_exit,
         "substeps": config.substeps,
         "robots": config.num_robots,
-        "chunk": chunk_size,
+        "chunk": min(int(cfg.mc.chunk), runs),  # runs per chunk
+        "compiled_batch": chunk_size,  # the chunk padded: each device's share a multiple of batching.LANES
         "devices": width,
         "nearest": config.nearest,
         "wall_s": round(wall, 3),

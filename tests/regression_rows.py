@@ -1,5 +1,7 @@
-"""Per-run rows of every controller x doorway/intersection x both fidelity presets, 8 runs each
-(``mc.runs=7``: 7 perturbed + the nominal), through the sweep as a user runs it.
+"""Per-run rows of every controller x doorway/intersection x both fidelity presets, 16 runs each
+(``mc.runs=15``: 15 perturbed + the nominal, one chunk of 16 on one device), through the sweep as a
+user runs it. (16: the compiled batch is the same before and after each device's share was padded
+to a multiple of ``lpjax.batching.LANES``; batches of 8 and 16 runs can round differently.)
 
 ``python tests/regression_rows.py OUT.parquet [CASE ...]`` writes one table with a ``case`` column
 (``controller/scenario/fidelity``). tests/test_regression.py compares the current code's rows with
@@ -24,8 +26,8 @@ def case_rows(case: str, output_dir: str):
     from lpjax import sweep
 
     controller, scenario, fidelity = case.split("/")
-    overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=7",
-                 "mc.chunk=8", "mc.compile_cache=null", "mc.devices=1"]
+    overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=15",
+                 "mc.chunk=16", "mc.compile_cache=null", "mc.devices=1"]
     _, points = sweep.expand_overrides(overrides)
     runs = sweep.execute(points, output_dir=output_dir, quiet=True)["runs"]
     runs.insert(0, "case", case)

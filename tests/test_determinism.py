@@ -97,3 +97,57 @@ def test_merge_refuses_incomplete_foreign_or_changed_shards(reference, shard_dir
     assert merge.main([str(shard_dirs[0]), str(changed), str(shard_dirs[2]), "--out", str(out)]) == 2
     assert "changed since the shard finished" in capsys.readouterr().err
     assert not out.exists()
+
+
+# ----- the two-robot doorway with default flags, as a user runs it -----
+
+DOORWAY_SCRIPT = """
+import json, sys, tempfile
+from lpjax import runtime
+runtime.configure(devices=2, compile_cache=None)
+import jax
+from lpjax import batching, sweep
+assert jax.device_count() == 2, jax.devices()
+BASE = ["scenario=doorway", "fidelity.stop_at_collision=false", "mc.seed=7", "mc.compile_cache=null"]
+for name, extra in json.loads(sys.argv[1]).items():
+    _, points = sweep.expand_overrides(BASE + extra)
+    with tempfile.TemporaryDirectory() as tmp:
+        sweep.execute(points, output_dir=tmp, quiet=True)["runs"].to_parquet(f"{sys.argv[2]}/{name}.parquet")
+"""
+
+VARIANTS = {
+    "reference": ["mc.runs=16"],                       # 17 runs, 2 devices: shares of 16
+    "more_runs": ["mc.runs=40"],                       # 41 runs: shares of 32, another program
+    "chunk": ["mc.runs=40", "mc.chunk=7"],             # chunks of 7: shares of 16
+    "one_device": ["mc.runs=16", "mc.devices=1"],      # one share of 32
+    "shard": ["mc.runs=16", "mc.shard=1/3"],           # runs 1, 4, ..., 16
+}
+
+
+def test_doorway_rows_do_not_depend_on_runs_chunk_devices_or_shards(tmp_path):
+    """The two-robot doorway (``sim.steps=400``; runs go on after contact until both robots arrive,
+    185-191 steps, so small differences grow), default XLA flags: the rows of runs 0..16 are the same bits whatever ``mc.runs``, ``mc.chunk``, the device
+    count or the shard split. (Before the shares were padded to whole vector widths, ``mc.runs=40``
+    moved ``min_robot_distance`` of 11 of these 17 runs by up to 2.9 cm.)"""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from lpjax.batching import device_shares
+
+    # the variants compile different programs (shares of 16 and 32 runs), so equality means something
+    assert {device_shares(256, 17, 2)[1], device_shares(256, 41, 2)[1], device_shares(256, 17, 1)[1]} == {16, 32}
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    result = subprocess.run([sys.executable, "-c", DOORWAY_SCRIPT, json.dumps(VARIANTS), str(tmp_path)],
+                            capture_output=True, text=True, env=env, timeout=1800)
+    assert result.returncode == 0, result.stderr[-3000:]
+    tables = {name: pd.read_parquet(tmp_path / f"{name}.parquet") for name in VARIANTS}
+    reference = tables.pop("reference").set_index("run")
+    assert reference.min_robot_distance.nunique() > 10 and reference.steps_run.min() > 150
+    columns = [c for c in reference.columns if not c.startswith("mc.")]
+    for name, table in tables.items():
+        table = table.set_index("run")
+        common = [run for run in table.index if run in reference.index]
+        assert len(common) == (6 if name == "shard" else 17), name
+        assert_frame_equal(table.loc[common, columns], reference.loc[common, columns], check_exact=True, obj=name)

@@ -1,7 +1,7 @@
 """Per-run rows equal those recorded from the code before the controller-interface refactor.
 
 tests/data/regression_rows_nofma.parquet holds, for every controller x doorway/intersection x both
-fidelity presets, the 8 rows (``mc.runs=7``) of ``python -m lpjax.sweep`` as a user runs it,
+fidelity presets, the 16 rows (``mc.runs=15``) of ``python -m lpjax.sweep`` as a user runs it,
 recorded with tests/regression_rows.py from the commit before ``lpjax.controllers`` existed, with
 FMA contraction off (``XLA_FLAGS=--xla_cpu_max_isa=AVX``): XLA contracts a * b + c into a fused
 multiply-add depending on what it fuses, so two programs computing the same formulas may differ in
@@ -46,11 +46,22 @@ def recorded(path, cases) -> pd.DataFrame:
     return table[table.case.isin(cases)].reset_index(drop=True)
 
 
+def widened(expected: pd.DataFrame, actual: pd.DataFrame) -> pd.DataFrame:
+    """The recorded float32 columns that the tables now write as float64, widened (exact): the values
+    must then be the same bits."""
+    out = expected.copy()
+    for column in expected.columns:
+        if expected[column].dtype == "float32" and actual[column].dtype == "float64":
+            out[column] = expected[column].astype("float64")
+    return out
+
+
 def assert_rows_equal(expected: pd.DataFrame, actual: pd.DataFrame):
     """Every recorded column, of every case, equal bit for bit (columns added since may be there too)."""
     missing = [c for c in expected.columns if c not in actual.columns]
     assert not missing, missing
     actual = actual[list(expected.columns)]
+    expected = widened(expected, actual)
     for case in expected.case.unique():
         pd.testing.assert_frame_equal(actual[actual.case == case].reset_index(drop=True),
                                       expected[expected.case == case].reset_index(drop=True),
@@ -60,7 +71,7 @@ def assert_rows_equal(expected: pd.DataFrame, actual: pd.DataFrame):
 def test_fixture_covers_every_controller_game_and_preset():
     table = pd.read_parquet(NOFMA)
     assert sorted(table.case.unique()) == sorted(CASES) and len(CASES) == 24
-    assert (table.groupby("case").size() == 8).all()
+    assert (table.groupby("case").size() == 16).all()
     # not a fixture of trivial runs: the runs end in different ways across the cases
     assert {"success", "collision", "deadlock"} <= set(table.status)
 
@@ -78,6 +89,7 @@ def test_rows_are_bit_identical_without_fma_every_case(tmp_path):
 def test_statuses_are_identical_with_default_flags(tmp_path):
     expected, actual = recorded(DEFAULT, CASES), current_rows(tmp_path, CASES, fma=True)
     actual = actual[list(expected.columns)]
+    expected = widened(expected, actual)
     keys = ["case", "run"]
     merged = expected.merge(actual, on=keys, suffixes=("_before", "_after"))
     assert len(merged) == len(expected) == len(actual)
