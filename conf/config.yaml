@@ -93,6 +93,6 @@ mc:
   chunk: 256         # runs per compiled batch
   shard: null        # 'i/n': only the runs with index % n == i of every grid point (merge: python -m lpjax.merge)
   devices: 0         # JAX devices a chunk is sharded over (0: all local devices)
-  compile_cache: ~/.cache/lpjax/jax-cache   # JAX persistent compilation cache (null: off)
+  compile_cache: "${oc.env:LPJAX_COMPILE_CACHE,'~/.cache/lpjax/jax-cache'}"   # JAX persistent compilation cache: $LPJAX_COMPILE_CACHE if set, else ~/.cache/lpjax/jax-cache (null: off)
 
 record: []           # run indices whose trajectories are kept and plotted

@@ -38,7 +38,13 @@ WORKLOADS: dict[str, list[str]] = {
     "forest": ["scenario=forest", "controller=livepoint", "fidelity=paper"],
     "crowd": ["scenario=crowd", "controller=livepoint", "fidelity=paper"],  # 8 robots swap across a circle
     "doorway-mpc": ["scenario=doorway", "controller=mpc_cbf", "fidelity=paper"],
+    # work in which the robots keep flying: every doorway run ends in contact near step 118, so the
+    # plain doorway stops early; here runs go on after contact until both robots arrive (~190 steps)
+    "doorway-flying": ["scenario=doorway", "controller=livepoint", "fidelity=paper", "fidelity.stop_at_collision=false"],
 }
+
+#: What runs without a workload named: the two games with the robots flying until they arrive.
+DEFAULT_WORKLOADS = ("intersection", "doorway-flying")
 
 _COMPILE_EVENTS = ("/jax/core/compile/backend_compile_duration", "/jax/core/compile/jaxpr_to_mlir_module_duration",
                    "/jax/core/compile/jaxpr_trace_duration")
@@ -135,6 +141,8 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "cpu_s": round(cpu, 3),
         "runs_per_s": round(runs / wall, 2),
         "robot_steps_per_s": round(robot_steps / wall, 1),
+        # the headline rate: robot-steps simulated while their runs were running, per second of run time
+        "active_robot_steps_per_run_s": round(robot_steps / max(wall - compile_s, 1e-9), 1),
         "lockstep_robot_steps_per_s": round(lockstep_steps * config.num_robots / wall, 1),
         "peak_rss_mb": round(peak_rss_mb(), 1),
         "statuses": {s: int(c) for s, c in zip(STATUS_NAMES, counts) if c},
@@ -149,9 +157,19 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
 
 
 def format_table(rows: list[dict]) -> str:
-    columns = ("workload", "runs", "chunk", "devices", "mean_steps_run", "wall_s", "compile_s", "cpu_s", "runs_per_s",
-               "robot_steps_per_s", "peak_rss_mb", "device")
-    cells = [[str(r[c]) for c in columns] for r in rows]
+    """One line per workload: how its runs ended beside every timing (a batch whose runs all end
+    early is fast for that reason), and the active robot-steps per second of run time."""
+    columns = ("workload", "runs", "statuses", "mean_steps_run", "wall_s", "compile_s", "run_s",
+               "active_robot_steps_per_run_s", "cpu_s", "chunk", "devices", "peak_rss_mb", "device")
+    titles = {"active_robot_steps_per_run_s": "robot_steps/run_s"}
+
+    def cell(row, column):
+        if column == "statuses":
+            return ",".join(f"{name}:{count}" for name, count in row["statuses"].items())
+        return str(row[column])
+
+    cells = [[cell(r, c) for c in columns] for r in rows]
+    columns = tuple(titles.get(c, c) for c in columns)
     widths = [max(len(c), *(len(row[i]) for row in cells)) for i, c in enumerate(columns)]
     lines = ["  ".join(c.rjust(w) for c, w in zip(columns, widths))]
     lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths)) for row in cells]
@@ -161,7 +179,7 @@ def format_table(rows: list[dict]) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lpjax.bench", description=__doc__.splitlines()[0])
     parser.add_argument("items", nargs="*", metavar="WORKLOAD|key=value",
-                        help=f"workloads ({', '.join(WORKLOADS)}; default doorway) and extra Hydra overrides")
+                        help=f"workloads ({', '.join(WORKLOADS)}; default {' '.join(DEFAULT_WORKLOADS)}) and extra Hydra overrides")
     parser.add_argument("--runs", type=int, default=1024, help="runs per workload (the first is the nominal run)")
     parser.add_argument("--chunk", type=int, default=None, help="runs per compiled batch (default: mc.chunk)")
     parser.add_argument("--devices", type=int, default=None,
@@ -169,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--compile-cache", default=None,
                         help="persistent compilation cache directory; 'off' disables (default: mc.compile_cache)")
     args = parser.parse_intermixed_args(argv)
-    names = [i for i in args.items if "=" not in i] or ["doorway"]
+    names = [i for i in args.items if "=" not in i] or list(DEFAULT_WORKLOADS)
     extra = [i for i in args.items if "=" in i]
     unknown = [n for n in names if n not in WORKLOADS]
     if unknown or args.runs < 1 or (args.chunk is not None and args.chunk < 1) or (args.devices is not None and args.devices < 0):

@@ -93,3 +93,18 @@ def test_recorded_groups_get_one_panel_each_with_their_own_scenario(tmp_path):
         assert arrays["group0_position"].shape[0] == 2
     two = Image.open(os.path.join(result["output_dir"], "trajectories.png")).size
     assert two[0] > 1.6 * one[0]  # two panels side by side
+
+
+def test_compile_cache_location_comes_from_lpjax_compile_cache(monkeypatch, tmp_path):
+    """mc.compile_cache defaults to $LPJAX_COMPILE_CACHE when it is set, else ~/.cache/lpjax/jax-cache;
+    an explicit mc.compile_cache wins."""
+    from lpjax.compose import compose_points, expand_overrides
+
+    def cache(*overrides):
+        return compose_points(expand_overrides(list(overrides))[1])[0][0].mc.compile_cache
+
+    monkeypatch.delenv("LPJAX_COMPILE_CACHE", raising=False)
+    assert cache() == "~/.cache/lpjax/jax-cache"
+    monkeypatch.setenv("LPJAX_COMPILE_CACHE", str(tmp_path / "cache"))
+    assert cache() == str(tmp_path / "cache")
+    assert cache("mc.compile_cache=null") is None
