@@ -6,8 +6,10 @@ recorded with tests/regression_rows.py from the commit before ``lpjax.controller
 FMA contraction off (``XLA_FLAGS=--xla_cpu_max_isa=AVX``): XLA contracts a * b + c into a fused
 multiply-add depending on what it fuses, so two programs computing the same formulas may differ in
 the last bit, and the two-robot games amplify that. With it off the rows must be equal bit for bit.
-tests/data/regression_rows_default.parquet holds the same rows under default flags: there the
-statuses must be equal (the exact values are reported by the slow test's message when they differ).
+tests/data/regression_rows_default.parquet holds, under default flags, the first 8 runs of each case
+(recorded with ``mc.runs=7 mc.chunk=8``; run i of a seed is the same run whatever ``mc.runs``): there
+the statuses must be equal (the exact values are reported by the slow test's message when they
+differ; the compiled batch is not the one recorded, and with FMA contraction on the bits may move).
 """
 
 import json
@@ -88,11 +90,13 @@ def test_rows_are_bit_identical_without_fma_every_case(tmp_path):
 @pytest.mark.slow
 def test_statuses_are_identical_with_default_flags(tmp_path):
     expected, actual = recorded(DEFAULT, CASES), current_rows(tmp_path, CASES, fma=True)
+    keys = ["case", "run"]
     actual = actual[list(expected.columns)]
     expected = widened(expected, actual)
-    keys = ["case", "run"]
+    # every recorded run (run i of a seed is the same run whatever mc.runs) against the current one
+    actual = expected[keys].merge(actual, on=keys, how="left")
+    assert actual.status.notna().all()
     merged = expected.merge(actual, on=keys, suffixes=("_before", "_after"))
-    assert len(merged) == len(expected) == len(actual)
     moved = merged[merged.event_step_before != merged.event_step_after]
     values = [c for c in expected.columns if c not in keys]
     same = (expected[values] == actual[values]) | (expected[values].isna() & actual[values].isna())
