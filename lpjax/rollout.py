@@ -4,7 +4,8 @@ Each control step (period ``control_dt``, default 0.02 s) is the same list of st
 the method (``config.method``, a :class:`lpjax.controllers.base.Controller`):
 
 1. **plan**: the controller's joint stage from the step-start states of all robots (for
-   example a liveness step over all pairs, or velocities planned for all robots at once);
+   example a liveness step over all pairs, or velocities planned for all robots at once), with
+   its run-level carry (``RolloutCarry.joint``, from the controller's ``joint_init``);
 2. **per robot**, every robot still on its way in the configured order (``order="sequential"``,
    the paper's: robot i sees the robots before it at their new states; ``"simultaneous"``: all
    see the step-start states; ``stale_neighbors``: each other robot one move late):
@@ -56,6 +57,7 @@ class RolloutCarry(NamedTuple):
     metrics: metrics_lib.RunMetrics
     step: Array
     controller: Any  # each robot's controller carry, leading axis k (e.g. a warm start; () if none)
+    joint: Any = ()  # the joint stage's carry, one per run (Controller.joint_init; () if none)
 
 
 class StepRecord(NamedTuple):
@@ -134,7 +136,8 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     dtype = carry.states.position.dtype
 
     # 1. plan: the controller's joint stage from the step-start states
-    plan = controller.joint(StepView(carry.states, moving, controlled, running, carry.step), scenario, params, config)
+    plan = controller.joint(StepView(carry.states, moving, controlled, running, carry.step, carry.joint), scenario,
+                            params, config)
     # the shared clock at each robot's turn: one control period per moving robot before it
     turn_clock = metrics.clock + params.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
 
@@ -233,7 +236,10 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         + jnp.any(controlled & ~diags.constraint_feasible).astype(jnp.int32),
         steps_run=metrics.steps_run + running.astype(jnp.int32),
     )
-    new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1, controller_carry)
+    # like the states, an ended run's joint carry no longer changes
+    joint_carry = jax.tree.map(lambda n, o: jnp.where(running, n, o), plan.carry, carry.joint)
+    new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1, controller_carry,
+                             joint_carry)
     record = None
     if config.record:
         record = StepRecord(states.position, states.velocity, diags.barrier_value, plan.activated, arrived, status)
@@ -241,15 +247,18 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
 
 
 def initial_carry(positions: Array, config: SimConfig) -> RolloutCarry:
-    """All robots at rest at ``positions`` (k, 3); the controller carry from its ``init``."""
+    """All robots at rest at ``positions`` (k, 3); the controller carries from its ``init`` (per
+    robot) and ``joint_init`` (the joint stage's)."""
     states = jax.vmap(rest_state)(positions)
+    controller = controllers.get(config.method)
     return RolloutCarry(
         states=states,
         previous_positions=positions,
         arrived=jnp.zeros((config.num_robots,), bool),
         metrics=metrics_lib.initial_metrics(config.num_robots, positions.dtype),
         step=jnp.asarray(0, jnp.int32),
-        controller=controllers.get(config.method).init(config, positions.dtype),
+        controller=controller.init(config, positions.dtype),
+        joint=controller.joint_init(config, positions.dtype),
     )
 
 

@@ -5,7 +5,10 @@ A method is a :class:`Controller`: a frozen bundle of pure functions, registered
 
 1. calls ``joint(step, scenario, params, config) -> Plan`` once, from the step-start states of all
    robots: the part a method computes for every robot at once (LivePoint's liveness step, ORCA's
-   velocities from RVO2's simultaneous update); the default plans nothing;
+   velocities from RVO2's simultaneous update); the default plans nothing. The joint stage has its
+   own run-level carry: ``joint_init(config, dtype)`` makes it at the start of a run, ``joint``
+   reads it as ``step.carry`` and returns the next one as ``Plan.carry`` (LivePoint's held
+   liveness pairs with ``liveness.hold``; ``()`` by default, and then nothing is carried);
 2. then, for each robot at its turn (the configured order), builds its :class:`RobotView` and its
    :class:`lpjax.perception.Perception` and calls
    ``command(view, seen, plan, carry, scenario, params, config, inputs) -> Command``: the force
@@ -41,7 +44,8 @@ class StepView(NamedTuple):
 
     states: every robot's state (leading axis k); moving (k,) bool: present (not arrived) and the
     run still running; controlled (k,) bool: moving and flown by the method (a replayed robot is
-    not); running () bool; step () int: the control step index.
+    not); running () bool; step () int: the control step index; carry: the joint stage's carry
+    from the previous step (``Controller.joint_init`` at the first; ``()`` if the method keeps none).
     """
 
     states: QuadState
@@ -49,6 +53,7 @@ class StepView(NamedTuple):
     controlled: Array
     running: Array
     step: Array
+    carry: Any = ()
 
 
 class RobotView(NamedTuple):
@@ -73,10 +78,12 @@ class RobotView(NamedTuple):
 class Plan(NamedTuple):
     """``joint``'s output for one step: ``data`` (the method's own pytree, leading axis k where it is
     per robot) and ``activated`` () bool, whether the method intervened this step (LivePoint: a pair
-    was flagged by the liveness step), counted in the ``liveness_activations`` metric."""
+    was flagged by the liveness step), counted in the ``liveness_activations`` metric; ``carry``:
+    the joint stage's next carry (same structure as ``StepView.carry``; ``()`` if none)."""
 
     data: Any
     activated: Array
+    carry: Any = ()
 
 
 class Command(NamedTuple):
@@ -108,13 +115,15 @@ class Controller:
     ``reads_barrier_derivatives``: the method's command uses the barrier's gradient and Hessian, so
     perception computes them as ``fidelity.derivatives`` says (else only h and the clearance, for
     the metrics, from the nearest point). ``init(config, dtype)``: the controller carry of all robots
-    (leading axis k).
+    (leading axis k). ``joint_init(config, dtype)``: the joint stage's run-level carry (one for the
+    run, not per robot).
     """
 
     name: str
     command: Callable[..., Command]
     joint: Callable[..., Plan] = no_plan
     init: Callable[..., Any] = no_carry
+    joint_init: Callable[..., Any] = no_carry
     reads_barrier_derivatives: bool = False
     substep_filter: Callable[..., Callable[[QuadState], QuadState] | None] | None = None
     prepare: Callable[..., Any] | None = None
