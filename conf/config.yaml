@@ -76,6 +76,9 @@ liveness:
   thresh: ${lpjax.thresh_from_zeta:${liveness.zeta}}   # [rad] pi/4 - atan(1/zeta) unless set
   epsilon: 1.0e-8                            # the liveness function's epsilon
   speed_floor: 1.0e-3                        # [m/s] below this a robot's speed is not scaled
+  hold: none                                 # none (the paper: the flag acts only while ell <= thresh) | angle | passed (lpjax/liveness_hold.py)
+  release_thresh: 0.7853981633974483         # [rad] hold=angle: released once ell > release_thresh (pi/4; >= thresh)
+  release_distance: .inf                     # [m] hold=passed: released once the pair separates or is farther than this
 
 sensor:
   point_budget: 10000    # points shared among the spheres one robot sees (released code: 10000)

@@ -25,6 +25,7 @@ from omegaconf import MISSING, OmegaConf
 
 from lpjax.barrier import HESSIANS
 from lpjax.liveness import threshold_from_zeta
+from lpjax.liveness_hold import HOLDS
 from lpjax.controllers import METHODS
 from lpjax.types import DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
 
@@ -276,6 +277,19 @@ class Liveness:
     thresh: float = key("${lpjax.thresh_from_zeta:${liveness.zeta}}", ge=0, le=math.pi, dynamic=True, doc="[rad]")
     epsilon: float = key(1.0e-8, gt=0, dynamic=True)
     speed_floor: float = key(1.0e-3, ge=0, dynamic=True, doc="[m/s]")
+    hold: str = key("none", choices=HOLDS,
+                    doc="keep a flagged pair yielding, roles fixed, until released (lpjax.liveness_hold; "
+                        "controller livepoint with controller.liveness; static): none: the paper's per-step "
+                        "flag; angle: released when the detection with release_thresh no longer flags the "
+                        "pair; passed: released once the pair separates (<dp, dv> > 0) or is farther than "
+                        "release_distance")
+    release_thresh: float = key(math.pi / 4, ge=0, le=math.pi, dynamic=True,
+                                doc="[rad] liveness.hold=angle releases above it (>= liveness.thresh); pi/4: "
+                                    "the supremum of the paper's pi/4 - atan(1/zeta), so no speed ratio alone "
+                                    "releases a perpendicular symmetric approach")
+    release_distance: float = key(math.inf, gt=0, infinite=True, dynamic=True,
+                                  doc="[m] liveness.hold=passed also releases beyond it (.inf: never by "
+                                      "distance)")
 
 
 @dataclass
@@ -587,6 +601,15 @@ def validate(cfg) -> None:
     if data["controller"]["liveness"] and method != "livepoint":
         raise ConfigError(error_line("controller.liveness", True,
                                      f"false with controller.method={method} (only livepoint has a liveness step)"))
+    liveness = data["liveness"]
+    if liveness["hold"] != "none" and not (data["controller"]["liveness"] and method == "livepoint"):
+        without = (f"controller.method={method}" if method != "livepoint" else "controller.liveness=false")
+        raise ConfigError(error_line("liveness.hold", liveness["hold"],
+                                     f"none with {without} (only livepoint's liveness step holds a yield)"))
+    if liveness["hold"] == "angle" and liveness["release_thresh"] < liveness["thresh"]:
+        raise ConfigError(error_line("liveness.release_thresh", liveness["release_thresh"],
+                                     f">= liveness.thresh={liveness['thresh']:g} with liveness.hold=angle "
+                                     "(the release is the detection's hysteresis)"))
     runs = data["mc"]["runs"]
     if any(r > runs for r in data["record"]):
         raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))

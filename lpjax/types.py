@@ -20,6 +20,7 @@ from lpjax import barrier as barrier_lib
 from lpjax import nearest as nearest_lib
 from lpjax.baselines import mpc_cbf as mpc_lib
 from lpjax.baselines import orca as orca_lib
+from lpjax.liveness_hold import HOLDS as LIVENESS_HOLDS
 from lpjax.nominal import NominalGains
 from lpjax.plant import PlantParams
 from lpjax.tracking import TrackingGains
@@ -38,7 +39,8 @@ class SimConfig:
     By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
     stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
     (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: liveness and its
-    flags, reference_trajectory, perturbation, yielding_robot for LivePoint; orca_max_neighbors;
+    flags, liveness_hold, reference_trajectory, perturbation, yielding_robot for LivePoint;
+    orca_max_neighbors;
     mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
     (normalize_y).
     """
@@ -53,6 +55,7 @@ class SimConfig:
     liveness: bool = True
     liveness_fold: bool = True
     liveness_approaching_only: bool = True
+    liveness_hold: str = "none"
     normalize_y: bool = True
     record: bool = False
     reference_trajectory: str = "goal_velocity"
@@ -78,6 +81,7 @@ class SimConfig:
             ("fidelity.reference_trajectory", self.reference_trajectory, REFERENCE_TRAJECTORIES),
             ("fidelity.perturbation", self.perturbation, PERTURBATIONS),
             ("fidelity.yielding_robot", self.yielding_robot, YIELDING_ROBOTS),
+            ("liveness.hold", self.liveness_hold, LIVENESS_HOLDS),
         ):
             if value not in allowed:
                 raise ValueError(f"{key}: {value!r} is not one of {allowed}")
@@ -93,7 +97,9 @@ class SimParams(NamedTuple):
 
     delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; liveness_threshold
     [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
-    epsilon; speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
+    epsilon; liveness_release_threshold [rad] and liveness_release_distance [m]: the release rules
+    of ``SimConfig.liveness_hold`` (``angle``, ``passed``; :mod:`lpjax.liveness_hold`);
+    speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
     taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
     reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
     control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
@@ -112,6 +118,8 @@ class SimParams(NamedTuple):
     liveness_threshold: Array
     liveness_zeta: Array
     liveness_epsilon: Array
+    liveness_release_threshold: Array
+    liveness_release_distance: Array
     speed_floor: Array
     preferred_speed: Array
     taper_distance: Array

@@ -5,7 +5,9 @@ tested for a deadlock-prone approach (the liveness measure below ``liveness.thre
 pair's joint speed is projected on the liveness set, and each robot's reference speed is scaled by
 the factor that takes it there (``fidelity.perturbation=speed_reference``) or, in the released
 code's way, its velocity is rescaled after every plant sub-step (``velocity_state``,
-:func:`substep_filter`).
+:func:`substep_filter`). With ``liveness.hold`` (:mod:`lpjax.liveness_hold`) a flagged pair goes
+on acting, with the same yielder, until a release rule holds; the held pairs are the joint
+stage's carry (:func:`joint_init`).
 
 Each robot at its turn (:func:`command`): the nominal force of an LQR tracking the configured
 reference (``fidelity.reference_trajectory``), then the closed-form QP min |F - F_nom|^2 subject to
@@ -21,7 +23,8 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax import barrier as barrier_lib
-from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView
+from lpjax import liveness_hold
+from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
 from lpjax.liveness import (
     deadlock_flag,
     project_to_cone,
@@ -80,14 +83,10 @@ def nominal_force_command(robot, state: QuadState, speed_factor, reference_time,
     )
 
 
-def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
-    """The liveness step from the states at step start, for all pairs of moving robots.
-
-    A flagged pair's joint speed is projected on the liveness set; which robot yields is
-    ``config.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
-    index) or ``"lower_index"`` (the released code: the lower index always yields). A robot in
-    several flagged pairs takes the smallest factor (it yields to anyone it must yield to).
-    """
+def _flags_and_roles(states: QuadState, moving: Array, params: SimParams, config: SimConfig):
+    """The detection over all pairs and the paper's roles: flag (k, k) bool (flagged valid pairs),
+    pair (k, k) bool (both moving, i != j), roles (k, k) bool ([i, j]: i would yield to j), speed
+    (k,) [m/s], new_speed (k, k) [m/s] (robot i's projected speed in pair [i, j])."""
     k = states.position.shape[0]
     relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
     relative_velocity = states.velocity[None, :, :] - states.velocity[:, None, :]
@@ -118,12 +117,55 @@ def liveness_decision(states: QuadState, moving: Array, params: SimParams, confi
         new_high, new_low = project_to_cone(speed[high], speed[low], params.liveness_zeta)
         low_yields = jnp.ones_like(flag)
     new_speed = jnp.where(is_low, new_low, new_high)
+    return flag, pair, is_low == low_yields, speed, new_speed
+
+
+def liveness_decision(states: QuadState, moving: Array, params: SimParams, config: SimConfig) -> LivenessDecision:
+    """The paper's liveness step from the states at step start, for all pairs of moving robots.
+
+    A flagged pair's joint speed is projected on the liveness set; which robot yields is
+    ``config.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
+    index) or ``"lower_index"`` (the released code: the lower index always yields). A robot in
+    several flagged pairs takes the smallest factor (it yields to anyone it must yield to).
+    Memoryless: ``liveness.hold`` is :func:`liveness_step`'s.
+    """
+    flag, _, roles, speed, new_speed = _flags_and_roles(states, moving, params, config)
     factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
     factor = jnp.min(jnp.where(flag, factor, jnp.inf), axis=1)
     factor = jnp.where(jnp.isfinite(factor), factor, 1.0)
-    yields_to = flag & (is_low == low_yields)
+    yields_to = flag & roles
     partner = jnp.argmin(jnp.where(yields_to, speed[None, :], jnp.inf), axis=1)
     return LivenessDecision(jnp.any(flag), factor, jnp.any(yields_to, axis=1), partner)
+
+
+def liveness_step(states: QuadState, moving: Array, held, params: SimParams, config: SimConfig):
+    """The liveness step with ``config.liveness_hold``: (:class:`LivenessDecision`, the next held state).
+
+    ``held``: the joint-stage carry, a :class:`lpjax.liveness_hold.HoldState` ((k, k) roles of the
+    held pairs), or ``()`` with ``liveness_hold="none"``, where this is :func:`liveness_decision`
+    and ``held`` is passed on unchanged. Otherwise the pairs held from earlier steps keep acting,
+    with their roles, until ``liveness.hold``'s release rule holds; the factors of every acting
+    pair are recomputed from the current speeds with its roles (:mod:`lpjax.liveness_hold`).
+    ``flagged``: any pair acts (flagged now or held).
+    """
+    if config.liveness_hold == "none":
+        return liveness_decision(states, moving, params, config), held
+    flag, pair, roles, speed, _ = _flags_and_roles(states, moving, params, config)
+    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness_epsilon,
+                                           config.liveness_fold)
+    pairs, factor, partner, next_held = liveness_hold.hold_step(
+        held, flag, roles, pair, geometry, speed, config.liveness_hold, params.liveness_zeta, params.speed_floor,
+        params.liveness_release_threshold, params.liveness_release_distance, config.liveness_approaching_only)
+    decision = LivenessDecision(jnp.any(pairs.active), factor, jnp.any(pairs.active & pairs.yields, axis=1), partner)
+    return decision, next_held
+
+
+def joint_init(config: SimConfig, dtype):
+    """The joint stage's carry: the held pairs (:class:`lpjax.liveness_hold.HoldState`) with a
+    liveness hold, else ``()`` (the paper's step keeps no state)."""
+    if config.liveness and config.liveness_hold != "none":
+        return liveness_hold.initial_state(config.num_robots)
+    return no_carry(config, dtype)
 
 
 def no_liveness(k: int, dtype) -> LivenessDecision:
@@ -132,25 +174,26 @@ def no_liveness(k: int, dtype) -> LivenessDecision:
 
 
 def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
-    """The liveness step (``config.liveness``) for the controlled robots; data: a
-    :class:`LivenessDecision` whose ``speed_factor`` is 1 unless the perturbation acts on the speed
-    reference."""
+    """The liveness step (``config.liveness``, with ``config.liveness_hold``) for the controlled
+    robots; data: a :class:`LivenessDecision` whose ``speed_factor`` is 1 unless the perturbation
+    acts on the speed reference; carry: the held pairs (``step.carry`` in, see :func:`joint_init`)."""
     k = config.num_robots
     dtype = step.states.position.dtype
+    held = step.carry
     if config.liveness:
-        decision = liveness_decision(step.states, step.controlled, params, config)
+        decision, held = liveness_step(step.states, step.controlled, held, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
     else:
         decision = no_liveness(k, dtype)
     if config.perturbation != "speed_reference":
         decision = decision._replace(speed_factor=jnp.ones((k,), dtype))
-    return Plan(decision, decision.flagged)
+    return Plan(decision, decision.flagged, held)
 
 
 def joint_without_liveness(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
     """LoL's joint stage: no liveness step whatever ``config.liveness`` says."""
     decision = no_liveness(config.num_robots, step.states.position.dtype)
-    return Plan(decision, decision.flagged)
+    return Plan(decision, decision.flagged, step.carry)
 
 
 def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scenario, params: SimParams,
@@ -182,5 +225,6 @@ def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimCo
 
 
 CONTROLLER = Controller(
-    name="livepoint", command=command, joint=joint, reads_barrier_derivatives=True, substep_filter=substep_filter,
+    name="livepoint", command=command, joint=joint, joint_init=joint_init, reads_barrier_derivatives=True,
+    substep_filter=substep_filter,
     doc="point-cloud CBF-QP with the liveness step (LivePoint)")
