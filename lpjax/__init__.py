@@ -11,4 +11,4 @@ One module per concept, each a set of pure functions on small pytrees:
 - :mod:`lpjax.qp`        -- the closed-form single-constraint CBF-QP.
 """
 
-__version__ = "0.1.0"
+from lpjax.version import __version__  # noqa: F401 (the package's version)

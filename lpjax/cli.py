@@ -239,9 +239,9 @@ def hydra_help() -> str:
 def version_text() -> str:
     import hydra
 
-    import lpjax
+    from lpjax.version import __version__
 
-    return f"lpjax {lpjax.__version__} (Hydra {hydra.__version__})"
+    return f"lpjax {__version__} (Hydra {hydra.__version__})"
 
 
 # --- --cfg --------------------------------------------------------------------------------------

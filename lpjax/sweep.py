@@ -430,29 +430,30 @@ def git_commit(directory: str) -> tuple[str | None, bool | None]:
     return head.stdout.strip(), (bool(status.stdout.strip()) if status.returncode == 0 else None)
 
 
-def provenance() -> dict:
+def provenance(command: str | None = None) -> dict:
     """What produced a result: lpjax's version and git commit (when run from a checkout), Python,
-    JAX, and the command line."""
+    JAX, and the command line (``command``: what to name as the command instead, e.g. an API call)."""
     import platform
     import shlex
 
     import jax
     import jaxlib
 
-    import lpjax
+    from lpjax.version import __version__
 
-    commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.abspath(lpjax.__file__))))
+    # this module's directory is the package's: its parent is the checkout's top
+    commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     argv = list(sys.argv)
     program = "python -m lpjax.sweep" if argv and argv[0].endswith(os.path.join("lpjax", "sweep.py")) else \
         (argv[0] if argv else "")
     return {
-        "lpjax_version": lpjax.__version__,
+        "lpjax_version": __version__,
         "git_commit": commit,
         "git_dirty": dirty,
         "python_version": platform.python_version(),
         "jax_version": jax.__version__,
         "jaxlib_version": jaxlib.__version__,
-        "command": " ".join([program] + [shlex.quote(a) for a in argv[1:]]),
+        "command": command if command is not None else " ".join([program] + [shlex.quote(a) for a in argv[1:]]),
         "argv": argv,
     }
 
