@@ -223,3 +223,26 @@ class ChunkStore:
         atomic_write(data_path, lambda p: frame.to_parquet(p, index=False))
         write_json(record_path, {"fingerprint": self.fingerprint, "rows": len(frame), "sha256": file_sha256(data_path)})
         return pd.read_parquet(data_path)
+
+
+class MemoryStore:
+    """The store of a sweep that writes nothing (the Python API, :mod:`lpjax.api`): no chunk is
+    finished beforehand, and a saved chunk is returned as Parquet reads it back (from memory), so
+    its rows have the columns and dtypes of the runs.parquet the command line writes."""
+
+    def open(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def load(self, name: str, rows: int) -> None:
+        return None
+
+    def save(self, name: str, frame: pd.DataFrame) -> pd.DataFrame:
+        import io
+
+        buffer = io.BytesIO()
+        frame.to_parquet(buffer, index=False)
+        buffer.seek(0)
+        return pd.read_parquet(buffer)

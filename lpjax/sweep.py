@@ -310,16 +310,24 @@ def sweep_manifest(points: list[GridPoint], configs, grid_keys: list[str], plans
     }
 
 
-def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool = False) -> dict:
-    """Run a whole sweep, resuming from the finished chunks in ``output_dir``; returns paths and
-    tables. Raises ConfigError / StoreError before any compile."""
-    import jax
-    import pandas as pd
-    from tqdm.auto import tqdm
+@dataclasses.dataclass
+class SweepSetup:
+    """A sweep composed, validated and planned, nothing computed (JAX's backend not started):
+    ``configs`` [(cfg, hydra_cfg)] per grid point, the swept ``grid_keys``, the static groups'
+    ``plans`` and the ``manifest`` that identifies its results (:func:`sweep_manifest`)."""
 
-    from lpjax.results import summarize
+    points: list
+    configs: list
+    grid_keys: list
+    plans: list
+    manifest: dict
+
+
+def plan_sweep(points: list[GridPoint]) -> SweepSetup:
+    """Compose and validate every grid point (:func:`compose_points`), refuse several shards in one
+    process, group the points by static signature (:func:`plan_groups`). Raises ConfigError before
+    anything compiles."""
     from lpjax.schema import ConfigError
-    from lpjax.store import ChunkStore, file_sha256, write_json
 
     configs = compose_points(points)
     shards = {cfg.mc.shard for cfg, _ in configs}
@@ -327,11 +335,70 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
         raise ConfigError(f"mc.shard={','.join(sorted(map(str, shards)))}: must be one value per process; "
                           "run the shards as jobs with -m (hydra/launcher=joblib or submitit_slurm)")
     grid_keys = list(points[0].values) if points else []
-    if output_dir is None:
-        output_dir = str(configs[0][1].run.dir)
     plans = plan_groups(points, configs)
-    manifest = sweep_manifest(points, configs, grid_keys, plans)
-    store = ChunkStore(output_dir, manifest)
+    return SweepSetup(points, configs, grid_keys, plans, sweep_manifest(points, configs, grid_keys, plans))
+
+
+def compute(setup: SweepSetup, store, quiet: bool = False) -> dict:
+    """Every static group of a planned sweep through one compiled program each (the chunks ``store``
+    holds are reused, the others computed and saved to it), then each group's recorded runs.
+
+    JAX's devices, compile cache and precision must be set up before (:mod:`lpjax.runtime`). Returns
+    ``runs`` (the per-run rows, as ``store`` reads them back), ``summary`` (one row per grid point),
+    ``timings`` (per group), ``records`` (per recorded group: the records of
+    :func:`record_runs` with their ``rows``), ``started_utc`` and ``wall_s``.
+    """
+    import pandas as pd
+    from tqdm.auto import tqdm
+
+    from lpjax.results import summarize
+
+    points, configs, grid_keys, plans = setup.points, setup.configs, setup.grid_keys, setup.plans
+    total_runs = sum(len(plan.run) for plan in plans)
+    frames, timings, records = [], [], []
+    started_utc = utc_now()
+    started = time.perf_counter()
+    with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
+        for plan in plans:
+            group_frames, timing = run_group(plan, configs, grid_keys, store, bar.update)
+            timing["group"] = dict(static_signature(points[plan.members[0][0]]))
+            frames.extend(group_frames)
+            timings.append(timing)
+            if len(plan.members[0][1].record):
+                compiles_before, record_started = len(_compile_intervals), time.perf_counter()
+                record = record_runs(plan, configs)
+                timing["record_s"] = time.perf_counter() - record_started
+                timing["record_compile_s"] = compile_seconds(compiles_before)
+                if record is not None:
+                    record["rows"] = pd.concat(group_frames, ignore_index=True).iloc[record["index"]]
+                    records.append(record)
+    wall_s = time.perf_counter() - started
+    runs = pd.concat(frames, ignore_index=True)
+    summary = summarize(runs, grid_keys, setup.manifest["num_robots"], setup.manifest["paper_labels"])
+    return {"runs": runs, "summary": summary, "timings": timings, "records": records, "started_utc": started_utc,
+            "wall_s": wall_s}
+
+
+def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool = False, write: bool = True,
+            command: str | None = None) -> dict:
+    """Run a whole sweep, resuming from the finished chunks in ``output_dir``; returns paths and
+    tables. Raises ConfigError / StoreError before any compile.
+
+    ``write=False`` (the Python API, :mod:`lpjax.api`): nothing is read from or written to disk (the
+    chunks are kept in memory, as Parquet would read them back); ``output_dir`` is then unused.
+    ``command``: what meta.json names as the command (default: this process's command line).
+    """
+    import jax
+
+    from lpjax.store import ChunkStore, MemoryStore, file_sha256, write_json
+
+    setup = plan_sweep(points)
+    configs, grid_keys, manifest = setup.configs, setup.grid_keys, setup.manifest
+    if not write:
+        output_dir = None
+    elif output_dir is None:
+        output_dir = str(configs[0][1].run.dir)
+    store = ChunkStore(output_dir, manifest) if write else MemoryStore()
     store.open()
     # nothing above starts JAX's backend: set up devices and the compile cache (mc.devices,
     # mc.compile_cache) before the first computation below
@@ -339,42 +406,25 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
 
     configure_from_config(configs[0][0], x64=any(cfg.sim.dtype == "float64" for cfg, _ in configs))
     try:
-        total_runs = sum(len(plan.run) for plan in plans)
-        frames, timings, records = [], [], []
-        started_utc = utc_now()
-        started = time.perf_counter()
-        with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
-            for plan in plans:
-                group_frames, timing = run_group(plan, configs, grid_keys, store, bar.update)
-                timing["group"] = dict(static_signature(points[plan.members[0][0]]))
-                frames.extend(group_frames)
-                timings.append(timing)
-                if len(plan.members[0][1].record):
-                    compiles_before, record_started = len(_compile_intervals), time.perf_counter()
-                    record = record_runs(plan, configs)
-                    timing["record_s"] = time.perf_counter() - record_started
-                    timing["record_compile_s"] = compile_seconds(compiles_before)
-                    if record is not None:
-                        record["rows"] = pd.concat(group_frames, ignore_index=True).iloc[record["index"]]
-                        records.append(record)
-        wall_s = time.perf_counter() - started
-        runs = pd.concat(frames, ignore_index=True)
-        summary = summarize(runs, grid_keys, manifest["num_robots"], manifest["paper_labels"])
+        computed = compute(setup, store, quiet)
+        runs, summary, timings, records = computed["runs"], computed["summary"], computed["timings"], computed["records"]
         first = configs[0][0]
-        outputs = write_tables(output_dir, runs, summary, {"grid_keys": grid_keys, "points": manifest["points"]})
-        written = dict(outputs)
-        if records:
-            from lpjax.plots import plot_trajectories, save_records
+        written, outputs = {}, {}
+        if write:
+            outputs = write_tables(output_dir, runs, summary, {"grid_keys": grid_keys, "points": manifest["points"]})
+            written.update(outputs)
+            if records:
+                from lpjax.plots import plot_trajectories, save_records
 
-            written["trajectories.npz"] = os.path.join(output_dir, "trajectories.npz")
-            written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
-            save_records(written["trajectories.npz"], records)
-            plot_trajectories(written["trajectories.png"], records)
-        written["meta.json"] = os.path.join(output_dir, "meta.json")
+                written["trajectories.npz"] = os.path.join(output_dir, "trajectories.npz")
+                written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
+                save_records(written["trajectories.npz"], records)
+                plot_trajectories(written["trajectories.png"], records)
+            written["meta.json"] = os.path.join(output_dir, "meta.json")
         seeds = sorted({int(cfg.mc.seed) for cfg, _ in configs})
         meta = {
-            **provenance(),
-            "started_utc": started_utc,
+            **provenance(command),
+            "started_utc": computed["started_utc"],
             "finished_utc": utc_now(),
             "mc_seed": seeds[0] if len(seeds) == 1 else seeds,
             "device": str(jax.devices()[0]),
@@ -382,7 +432,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             "num_devices": jax.device_count(),
             "host": socket.gethostname(),
             "pid": os.getpid(),
-            "wall_s": wall_s,
+            "wall_s": computed["wall_s"],
             "compile_s": sum(t["compile_s"] + t.get("record_compile_s", 0.0) for t in timings),
             "run_s": sum(t["run_s"] for t in timings),
             "record_s": sum(t.get("record_s", 0.0) for t in timings),
@@ -393,15 +443,16 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             "chunks_reused": sum(t["chunks_reused"] for t in timings),
             "outputs": sorted(written),
         }
-        write_json(written["meta.json"], meta)
-        # the shard's finished tables, for lpjax.merge
-        write_json(os.path.join(output_dir, "complete.json"),
-                   {"fingerprint": manifest["fingerprint"], "outputs": {name: file_sha256(path)
-                                                                        for name, path in outputs.items()}})
+        if write:
+            write_json(written["meta.json"], meta)
+            # the shard's finished tables, for lpjax.merge
+            write_json(os.path.join(output_dir, "complete.json"),
+                       {"fingerprint": manifest["fingerprint"], "outputs": {name: file_sha256(path)
+                                                                            for name, path in outputs.items()}})
     finally:
         store.close()
     return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta, "configs": configs,
-            "written": written, "grid_keys": grid_keys}
+            "written": written, "grid_keys": grid_keys, "records": records}
 
 
 def utc_now() -> str:
