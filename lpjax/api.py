@@ -1,0 +1,327 @@
+"""The Python API: sweeps from notebooks and scripts, run as ``python -m lpjax.sweep`` runs them.
+
+- :func:`run` -- the command line's overrides (bare-comma sweeps included: a Cartesian grid);
+- :func:`run_points` -- an arbitrary set of points (a DataFrame: a column per dotted config key, a
+  row per point), not only a grid;
+
+both returning :class:`Results`: the per-run rows (``runs.parquet``'s frame), the per-point summary
+(``summary.csv``'s), the recorded trajectories as labelled arrays (:class:`Records`), the points and
+their resolved configs.
+
+Both go through the sweep's own functions (:func:`lpjax.sweep.execute`): the overrides are composed
+and validated by :mod:`lpjax.compose` and :mod:`lpjax.schema` exactly as on the command line (a bad
+value raises :class:`~lpjax.schema.ConfigError` whose message is the line the command prints after
+``lpjax.sweep: error:``), grid points are grouped by static signature (each group one compiled
+program, :func:`lpjax.sweep.plan_groups`), runs are seeded, chunked and padded the same way, and
+the rows are those the command writes, bit for bit. Nothing is written to disk unless ``out_dir``
+is given; then the command's files are written there (and a rerun resumes, as the command does).
+
+Precision is the command's: JAX's ``jax_enable_x64`` is off while a float32 sweep runs and on for
+``sim.dtype=float64`` (as ``python -m lpjax.sweep`` starts), whatever this process had set; it is
+restored afterwards. As the command does, the first call also sets JAX's device count (when JAX has
+not started yet) and its persistent compile cache (``mc.devices``, ``mc.compile_cache``,
+:mod:`lpjax.runtime`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import re
+from typing import ClassVar, Sequence
+
+import numpy as np
+import pandas as pd
+
+#: Keys a column of :func:`run_points`' ``points`` may not be, and why.
+NOT_PER_POINT = {
+    "mc.runs": "the runs per point are run_points' runs argument",
+    "mc.shard": "a shard is one value per process (give it in base)",
+    "mc.devices": "one value per process (give it in base)",
+    "mc.compile_cache": "one value per process (give it in base)",
+    "record": "the recorded runs are run_points' record argument",
+}
+
+_PLAIN = re.compile(r"[A-Za-z_][A-Za-z0-9_\-./]*\Z")
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class Records:
+    """The recorded runs (``record=[...]``) of one static group, as labelled arrays.
+
+    The leading axis ``run`` is the recorded run j (of every grid point of the group that recorded
+    it): ``point[j]`` is its grid point, ``run[j]`` its index within the point (0 = nominal),
+    ``seed[j]`` its seed, ``rows.iloc[j]`` its row of :attr:`Results.runs`. Axis ``step`` is the
+    control step t = 0 … sim.steps − 1: each array holds the value at the *end* of step t, at
+    ``time[t]`` = (t + 1) · sim.control_dt [s]. Axis ``robot`` is the scenario's order
+    (``robot[i]`` its name, with the paper's label), axis ``xyz`` is (x, y, z). :attr:`DIMS` names
+    each array's axes. Floats are in ``sim.dtype``, as the rollout computed them (the values
+    trajectories.npz holds).
+    """
+
+    point: np.ndarray  #: (run,) int64
+    run: np.ndarray  #: (run,) int64
+    seed: np.ndarray  #: (run,) int64
+    time: np.ndarray  #: (step,) float64 [s]
+    robot: tuple  #: (robot,) str
+    position: np.ndarray  #: (run, step, robot, xyz) [m]
+    velocity: np.ndarray  #: (run, step, robot, xyz) [m/s]
+    barrier_value: np.ndarray  #: (run, step, robot) [m^2]: h = min ||q - p||^2 - delta^2 over the robot's cloud
+    liveness_flag: np.ndarray  #: (run, step) bool: the liveness step acted
+    arrived: np.ndarray  #: (run, step, robot) bool
+    status: np.ndarray  #: (run, step) str: running, success, collision, ... (lpjax.metrics.STATUS_NAMES)
+    rows: pd.DataFrame  #: the recorded runs' rows of Results.runs, in axis-run order
+
+    #: Each array's axes.
+    DIMS: ClassVar[dict] = {
+        "point": ("run",), "run": ("run",), "seed": ("run",), "time": ("step",), "robot": ("robot",),
+        "position": ("run", "step", "robot", "xyz"), "velocity": ("run", "step", "robot", "xyz"),
+        "barrier_value": ("run", "step", "robot"), "liveness_flag": ("run", "step"),
+        "arrived": ("run", "step", "robot"), "status": ("run", "step"),
+    }
+    #: The labels of axis ``xyz``.
+    XYZ: ClassVar[tuple] = ("x", "y", "z")
+    #: The arrays with a leading ``run`` axis and a ``step`` axis.
+    ARRAYS: ClassVar[tuple] = ("position", "velocity", "barrier_value", "liveness_flag", "arrived", "status")
+
+    def index(self, point: int, run: int) -> int:
+        """Position j on axis ``run`` of run ``run`` of grid point ``point`` (KeyError if not recorded)."""
+        found = np.flatnonzero((self.point == point) & (self.run == run))
+        if not len(found):
+            raise KeyError(f"run {run} of point {point} is not recorded here (recorded: "
+                           f"{list(zip(self.point.tolist(), self.run.tolist()))})")
+        return int(found[0])
+
+    def trajectory(self, point: int, run: int) -> dict:
+        """One recorded run's arrays (axes as :attr:`DIMS` without ``run``), and its ``time``."""
+        j = self.index(point, run)
+        return {"time": self.time, **{name: getattr(self, name)[j] for name in self.ARRAYS}}
+
+    def __repr__(self) -> str:
+        runs, steps, robots = self.position.shape[:3]
+        return f"Records({runs} runs x {steps} steps x {robots} robots; points {sorted(set(self.point.tolist()))})"
+
+
+@dataclasses.dataclass(frozen=True, repr=False)
+class Results:
+    """What a sweep produced (:func:`run`, :func:`run_points`).
+
+    ``runs``: one row per run, the frame runs.parquet holds (same columns and dtypes; docs/sweeps.md
+    names every column; ``point`` indexes :attr:`points`, ``run`` 0 is the nominal run); rows in
+    the command's order (static group by group, then point, then run). ``summary``: one row per grid
+    point, the frame summary.csv is written from (rates in percent, Wilson 95 % intervals).
+    ``records``: one :class:`Records` per static group with recorded runs (``record=[...]``; empty
+    without), in the order of trajectories.npz's ``group<g>_``. ``points``: one row per grid point
+    (index ``point``), a column per swept key with the value that ran. ``config``: each grid point's
+    resolved config as a plain dict (config.yaml's ``points[i].config``). ``meta``: what meta.json
+    holds (provenance, compile and run times per static group in ``meta["groups"]``); its
+    ``outputs`` lists the files written. ``output_dir``: where they are, None when nothing was
+    written.
+    """
+
+    runs: pd.DataFrame
+    summary: pd.DataFrame
+    records: tuple
+    points: pd.DataFrame
+    config: tuple
+    meta: dict
+    output_dir: str | None = None
+
+    def __repr__(self) -> str:
+        return (f"Results({len(self.runs)} runs, {len(self.points)} points, {len(self.meta.get('groups', []))} static "
+                f"groups, {len(self.records)} recorded groups, output_dir={self.output_dir!r})")
+
+
+def override_value(value) -> str:
+    """A Python value as the override grammar writes it: None -> null, booleans -> true/false,
+    integers and floats (numpy's too) as Python prints them (floats round-trip exactly; inf, nan),
+    strings as they are when plain (else quoted), lists and dicts element by element."""
+    if value is None:
+        return "null"
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        return repr(float(value))
+    if isinstance(value, str):
+        if _PLAIN.match(value):
+            return value
+        return "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    if isinstance(value, (list, tuple, range, np.ndarray)):
+        return "[" + ",".join(override_value(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{override_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"{value!r}: not a value an override can hold (numbers, strings, booleans, None, lists, dicts)")
+
+
+def _set_keys(overrides: list[str]) -> set[str]:
+    """The keys (or groups) the overrides set."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return {override.key_or_group for override in OverridesParser.create().parse_overrides(overrides)}
+
+
+def _argument_overrides(overrides: list[str], runs, seed, record) -> list[str]:
+    """``runs``, ``seed`` and ``record`` as the overrides mc.runs=, mc.seed=, record= (validated with
+    the others, with the same messages); each may be given once, as an argument or an override."""
+    from lpjax.schema import ConfigError
+
+    given = _set_keys(overrides)
+    extra = []
+    for key, name, value in (("mc.runs", "runs", runs), ("mc.seed", "seed", seed), ("record", "record", record)):
+        if value is None:
+            continue
+        if key in given:
+            raise ConfigError(f"{key}: given twice, as an override and as {name}={value!r}; give one of them")
+        extra.append(f"{key}={override_value(value)}")
+    return extra
+
+
+def _check_list(name: str, overrides) -> list[str]:
+    if isinstance(overrides, str) or not all(isinstance(o, str) for o in overrides):
+        raise TypeError(f"{name}: a list of override strings, e.g. ['scenario=intersection', 'cbf.delta=0.08,0.1']")
+    return list(overrides)
+
+
+@contextlib.contextmanager
+def cli_precision():
+    """JAX's x64 switched off for the duration, as a fresh ``python -m lpjax.sweep`` starts (the
+    sweep turns it on for sim.dtype=float64); the process's setting is restored afterwards."""
+    import jax
+
+    before = bool(jax.config.jax_enable_x64)
+    jax.config.update("jax_enable_x64", False)
+    try:
+        yield
+    finally:
+        jax.config.update("jax_enable_x64", before)
+
+
+def _execute(points, out_dir, progress: bool, command: str) -> Results:
+    from lpjax import sweep
+
+    with cli_precision():
+        result = sweep.execute(points, output_dir=None if out_dir is None else str(out_dir), quiet=not progress,
+                               write=out_dir is not None, command=command)
+    return _results(result)
+
+
+def _results(result: dict) -> Results:
+    from omegaconf import OmegaConf
+
+    from lpjax.sweep import grid_value
+
+    configs = result["configs"]
+    points = pd.DataFrame({key: [grid_value(cfg, key) for cfg, _ in configs] for key in result["grid_keys"]},
+                          index=pd.RangeIndex(len(configs), name="point"))
+    return Results(runs=result["runs"], summary=result["summary"],
+                   records=tuple(_records(record) for record in result["records"]), points=points,
+                   config=tuple(OmegaConf.to_container(cfg) for cfg, _ in configs), meta=result["meta"],
+                   output_dir=result["output_dir"])
+
+
+def _records(record: dict) -> Records:
+    """:class:`Records` from one group's record of :func:`lpjax.sweep.record_runs` (with its rows)."""
+    from lpjax.metrics import STATUS_NAMES
+    from lpjax.report import robot_names
+
+    r, cfg = record["records"], record["cfg"]
+    rows = record["rows"].reset_index(drop=True)
+    steps, robots = r.position.shape[1], r.position.shape[2]
+    return Records(
+        point=rows["point"].to_numpy(np.int64), run=np.asarray(record["run"], np.int64),
+        seed=rows["seed"].to_numpy(np.int64),
+        time=(np.arange(steps) + 1) * float(cfg.sim.control_dt),
+        robot=tuple(robot_names(robots, cfg.scenario.get("paper_labels"))),
+        position=np.asarray(r.position), velocity=np.asarray(r.velocity), barrier_value=np.asarray(r.barrier_value),
+        liveness_flag=np.asarray(r.liveness_flag, bool), arrived=np.asarray(r.arrived, bool),
+        status=np.asarray(STATUS_NAMES)[np.asarray(r.status)], rows=rows)
+
+
+def run(overrides: Sequence[str], runs: int | None = None, seed: int | None = None, record=None, *,
+        out_dir: str | None = None, progress: bool = False) -> Results:
+    """Run a sweep as ``python -m lpjax.sweep OVERRIDES...`` does; return its :class:`Results`.
+
+    ``overrides``: the command line's strings (``key=value``, ``group=option``, bare-comma sweeps
+    ``key=a,b``, ``range()``, ``choice()``: several swept keys form a Cartesian grid of points).
+    ``runs``: what ``mc.runs`` means -- the perturbed runs per grid point; run 0, the nominal run
+    (unjittered starts), is added, so ``runs=N`` gives N + 1 runs per point (None: the overrides'
+    or the default mc.runs=255). ``seed``: ``mc.seed`` (None: the overrides' or 0); run i of a seed is
+    the same run whatever ``runs`` is. ``record``: ``record=`` -- run indices (e.g. ``[0, 1]``) whose
+    trajectories are kept, in :attr:`Results.records`. Each of ``runs``, ``seed``, ``record`` is
+    given once: as the argument or as an override. ``out_dir``: write the command's files there
+    (runs.parquet, summary.csv, config.yaml, meta.json, trajectories.npz/png; a rerun resumes);
+    None: nothing is written. ``progress``: show the command's progress bar (on stderr).
+
+    Raises :class:`~lpjax.schema.ConfigError` (or its subclass :class:`~lpjax.store.StoreError`)
+    with the command's one-line message on a bad value, before anything compiles.
+    """
+    from lpjax.compose import expand_overrides
+
+    overrides = _check_list("overrides", overrides)
+    expand_overrides(overrides)  # the grammar's errors first, as on the command line
+    full = overrides + _argument_overrides(overrides, runs, seed, record)
+    _, points = expand_overrides(full)
+    command = f"lpjax.run({overrides!r}, runs={runs!r}, seed={seed!r}, record={record!r})"
+    return _execute(points, out_dir, progress, command)
+
+
+def run_points(base: Sequence[str], points: pd.DataFrame, runs: int, seed: int | None = None, record=None, *,
+               out_dir: str | None = None, progress: bool = False) -> Results:
+    """Run an arbitrary set of points: ``base`` overrides, then each row of ``points``.
+
+    ``points``: a DataFrame, each column a dotted config key (``cbf.delta``, ``liveness.zeta``, or a
+    group such as ``scenario``), each row one point (any set of rows, not only a grid; row i is grid
+    point i of the results, its values as written by :func:`override_value` after ``base``, so a
+    column overrides a key base sets). Points that differ only in dynamic keys
+    (:data:`lpjax.schema.DYNAMIC_KEYS`) share one static signature and run through one compiled
+    program; a column of a static key (``scenario``, ``sim.steps``, ...) is allowed: each distinct
+    combination of its values is a static group compiled once, as in a sweep. ``runs``, ``seed``,
+    ``record``, ``out_dir``, ``progress``: as :func:`run` (``runs=N``: N + 1 runs per point, run 0
+    the nominal; the same seed gives every point the same runs' seeds). ``base`` holds no sweep
+    (its values belong in ``points``).
+
+    Raises :class:`~lpjax.schema.ConfigError`: a bad value with the command's message, or a column
+    that cannot vary per point (:data:`NOT_PER_POINT`), a duplicated column, two equal rows, an
+    empty frame.
+    """
+    from lpjax.compose import GridPoint, expand_overrides
+    from lpjax.schema import ConfigError
+
+    base = _check_list("base", base)
+    if not isinstance(points, pd.DataFrame):
+        raise TypeError("points: a pandas DataFrame, a column per dotted config key, a row per point")
+    fixed, grid = expand_overrides(base)
+    if grid and grid[0].values:
+        key = next(iter(grid[0].values))
+        raise ConfigError(f"{key}: swept in run_points' base; give its values as a column of points")
+    columns = list(points.columns)
+    if not len(points) or not columns:
+        raise ConfigError(f"points: {len(points)} rows x {len(columns)} columns; run_points needs at least one "
+                          "row and one column (lpjax.run runs base alone)")
+    if len(set(columns)) != len(columns):
+        raise ConfigError(f"points: column {next(c for c in columns if columns.count(c) > 1)!r} appears twice")
+    for column in columns:
+        if not isinstance(column, str):
+            raise ConfigError(f"points: column {column!r} is not a dotted config key")
+        if column in NOT_PER_POINT:
+            raise ConfigError(f"points: column {column} cannot vary per point ({NOT_PER_POINT[column]})")
+        if column == "hydra" or column.startswith(("hydra.", "hydra/")):
+            raise ConfigError(f"points: column {column} is Hydra's, not a config key of lpjax")
+        if column == "mc.seed" and seed is not None:
+            raise ConfigError(f"mc.seed: given twice, as a column of points and as seed={seed!r}; give one of them")
+    fixed = fixed + _argument_overrides(fixed, runs, seed, record)
+    texts = {column: [override_value(value) for value in points[column].tolist()] for column in columns}
+    grid_points, seen = [], {}
+    for i in range(len(points)):
+        values = {column: texts[column][i] for column in columns}
+        signature = tuple(values.items())
+        if signature in seen:
+            raise ConfigError(f"points: rows {seen[signature]} and {i} are the same point "
+                              f"({', '.join(f'{k}={v}' for k, v in values.items())})")
+        seen[signature] = i
+        grid_points.append(GridPoint(fixed + [f"{k}={v}" for k, v in values.items()], values))
+    command = (f"lpjax.run_points({base!r}, <{len(points)} points of {', '.join(columns)}>, runs={runs!r}, "
+               f"seed={seed!r}, record={record!r})")
+    return _execute(grid_points, out_dir, progress, command)
