@@ -7,6 +7,7 @@ import math
 import os
 import subprocess
 
+import jax
 import numpy as np
 import pandas as pd
 import pytest
@@ -29,7 +30,10 @@ def run_sweep(out, *overrides):
 
 @pytest.fixture(scope="module")
 def doorway(tmp_path_factory):
-    """The main job, tiny and with a seed of its own: nothing swept."""
+    """The main job, tiny and with a seed of its own: nothing swept. JAX's in-memory caches are
+    cleared first: a program another test compiled in this process would be reused, and the
+    compile time this module checks would then rightly be 0."""
+    jax.clear_caches()
     return run_sweep(tmp_path_factory.mktemp("doorway") / "out", "mc.seed=7")
 
 
