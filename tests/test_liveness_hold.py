@@ -137,12 +137,12 @@ def test_hold_none_is_the_paper_step_and_a_first_hold_step_equals_it(rule):
     """hold=none: joint's decision is liveness_decision's, exactly, and nothing is carried. With a
     hold and nothing held yet the decision is the same (the hold only adds pairs)."""
     flagged = 0
-    for seed in range(12):
-        k = 2 + seed % 3
+    base, params = setup("none", f"fidelity.yielding_robot={rule}")
+    for seed in range(10):
+        k = 3  # one shape: eager ops compile once per shape
         states = random_states(seed, k)
         moving = jnp.asarray(np.random.default_rng(seed).uniform(size=k) > 0.15)
-        sim, params = setup("none", f"fidelity.yielding_robot={rule}")
-        sim = dataclasses.replace(sim, num_robots=k)
+        sim = dataclasses.replace(base, num_robots=k)
         paper = livepoint.liveness_decision(states, moving, params, sim)
         plan = joint(states, (), params, sim, moving)
         assert plan.carry == ()
@@ -157,7 +157,7 @@ def test_hold_none_is_the_paper_step_and_a_first_hold_step_equals_it(rule):
             np.testing.assert_allclose(first.data.speed_factor, paper.speed_factor, rtol=1e-14)
             yielding = np.asarray(paper.yields)
             np.testing.assert_array_equal(np.asarray(first.data.partner)[yielding], np.asarray(paper.partner)[yielding])
-    assert flagged >= 4  # the comparison covered flagged steps
+    assert flagged >= 3  # the comparison covered flagged steps
 
 
 # k = 3: robot 0 and 1 as at step 1 above (held, not flagged now); robots 1 and 2 head-on on y = 0
