@@ -78,6 +78,15 @@ def barrier_value(query: Array, cloud: PointCloud, delta: Array) -> Array:
 
 HESSIANS = ("point", "plane")
 
+#: cbf.barrier: the nearest point's (the paper's), the composite soft-min over the cloud, one row per
+#: nearest obstacle (lpjax.composite_barrier).
+BARRIERS = ("nearest", "softmin", "multi")
+#: cbf.neighbor_motion: the other robots' points fixed over the step (the paper's), or moving at their
+#: velocity (:func:`force_cbf_rows`).
+NEIGHBOR_MOTIONS = ("none", "velocity")
+#: cbf.multi_count: rows of the multi barrier (the active-set QP enumerates 2^m active sets).
+MULTI_COUNTS = (2, 3, 4)
+
 
 def barrier_analytic(
     query: Array, cloud: PointCloud, delta: Array, hessian: str = "point", d2: Array | None = None
@@ -184,3 +193,79 @@ def force_cbf_constraint(
 def velocity_cbf_constraint(barrier: BarrierInfo, alpha: Array) -> tuple[Array, Array]:
     """First-order CBF on a commanded velocity u (q' = u): returns (grad h, alpha h) of grad h . u + alpha h >= 0."""
     return barrier.gradient, alpha * barrier.value
+
+
+class BarrierRows(NamedTuple):
+    """m barrier rows for the force-level CBF (``cbf.barrier=softmin`` or ``multi``, or any barrier with
+    ``cbf.neighbor_motion=velocity``), each split by the owner of its points so that the owners'
+    velocities can enter h': O = k + 1 owners, the robots by index, then the static obstacles (index k).
+
+    value (m,) [m^2]; gradient (m, 3) [m]; hessian (m, 3, 3) [-]; owner_gradient (m, O, 3) [m]: the
+    part of the gradient from each owner's points (sum_j w_j g_j over them, g_j = 2 (q - p_j));
+    owner_hessian (m, O, 3, 3): their sum_j w_j H_j; owner_moment (m, O, 3, 3) [m^2]: their
+    sum_j w_j g_j g_j^T; kappa () [1/m^2]: the soft-min sharpness (0 for rows of single points, whose
+    hessian is then the one owner's); valid (m,) bool (an invalid row is always satisfied)."""
+
+    value: Array
+    gradient: Array
+    hessian: Array
+    owner_gradient: Array
+    owner_hessian: Array
+    owner_moment: Array
+    kappa: Array
+    valid: Array
+
+
+def rows_from_barriers(info: BarrierInfo, owner: Array, owners: int, valid: Array | None = None) -> BarrierRows:
+    """Rows of nearest-point barriers (``info`` with leading axis m) whose point belongs to ``owner``
+    (m,) int (of ``owners`` = k + 1)."""
+    onehot = jax.nn.one_hot(owner, owners, dtype=info.value.dtype)  # (m, O)
+    g = info.gradient
+    m = g.shape[0]
+    valid = jnp.ones((m,), bool) if valid is None else valid
+    return BarrierRows(
+        value=info.value,
+        gradient=g,
+        hessian=info.hessian,
+        owner_gradient=onehot[:, :, None] * g[:, None, :],
+        owner_hessian=onehot[:, :, None, None] * info.hessian[:, None],
+        owner_moment=onehot[:, :, None, None] * (g[:, :, None] * g[:, None, :])[:, None],
+        kappa=jnp.zeros((), g.dtype),
+        valid=valid,
+    )
+
+
+def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array | None, mass: Array, gravity: Array,
+                   alpha0: Array, alpha1: Array) -> tuple[Array, Array]:
+    """:func:`force_cbf_constraint` for each row: (A (m, 3), b (m,)) of A F + b >= 0.
+
+    ``owner_velocities`` None (``cbf.neighbor_motion=none``): every point is treated as fixed, so
+    h' = grad h . v and h'' = v^T hess h v + grad h . (F / m - g e3), as :func:`force_cbf_constraint`.
+
+    ``owner_velocities`` (O, 3) [m/s] (``velocity``; the static owner's is zero): each point moves with
+    its owner at constant velocity over the step (the owner's acceleration is unknown to this robot
+    and taken as zero). With u_o = v - v_o the velocity relative to owner o, for each row
+
+        h'  = sum_o G_o . u_o                                           (G_o: owner_gradient)
+        h'' = sum_o u_o^T P_o u_o - kappa (sum_o u_o^T M_o u_o - h'^2) + grad h . (F / m - g e3)
+
+    (P_o: owner_hessian, M_o: owner_moment) -- for a nearest-point row of robot j's sphere simply
+    h' = 2 (q - p) . (v - v_j), h'' = (v - v_j)^T H (v - v_j) + 2 (q - p) . (F / m - g e3); for the
+    soft-min the exact second derivative of -(1/kappa) log sum exp(-kappa h_j) when each p_j moves at
+    its owner's velocity. The constraint is  (grad h / m) . F + [h'' - grad h . F / m] + alpha1 h'
+    + alpha0 h >= 0. Invalid rows are (0, 1): always satisfied.
+    """
+    grad = rows.gradient
+    if owner_velocities is None:
+        lf_h = grad @ velocity
+        lf2_h = jnp.einsum("i,mij,j->m", velocity, rows.hessian, velocity)
+    else:
+        relative = velocity[None, :] - owner_velocities  # (O, 3)
+        lf_h = jnp.einsum("moi,oi->m", rows.owner_gradient, relative)
+        curvature = jnp.einsum("oi,moij,oj->m", relative, rows.owner_hessian, relative)
+        spread = jnp.einsum("oi,moij,oj->m", relative, rows.owner_moment, relative) - lf_h**2
+        lf2_h = curvature - rows.kappa * spread
+    lf2_h = lf2_h - gravity * grad[:, 2]
+    normals = jnp.where(rows.valid[:, None], grad / mass, 0.0)
+    offsets = jnp.where(rows.valid, lf2_h + alpha1 * lf_h + alpha0 * rows.value, 1.0)
+    return normals, offsets
