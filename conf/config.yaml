@@ -70,6 +70,10 @@ cbf:
   delta: 0.1             # [m] safety distance in h = min |q - p|^2 - delta^2
   alpha0: 4.0            # [1/s^2]
   alpha1: 4.0            # [1/s]
+  barrier: nearest       # nearest (the paper's) | softmin (composite over the cloud) | multi (a row per nearest obstacle)
+  softmin_kappa: 500.0   # [1/m^2] cbf.barrier=softmin: h within log(N)/kappa below the nearest-point h
+  multi_count: 2         # cbf.barrier=multi: rows, one per nearest obstacle (2..4)
+  neighbor_motion: none  # none (the paper's: other robots fixed over the step) | velocity (their velocity in h')
 
 liveness:
   zeta: 2.0                                  # required speed ratio (fast / slow >= 1)

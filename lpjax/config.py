@@ -96,6 +96,9 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         orca_max_neighbors=int(cfg.orca.max_neighbors),
         mpc=mpc_config(cfg),
         replayed_robot=int(cfg.controller.get("replayed_robot", -1)),
+        barrier=str(cfg.cbf.barrier),
+        neighbor_motion=str(cfg.cbf.neighbor_motion),
+        multi_count=int(cfg.cbf.multi_count),
     )
 
 
@@ -141,6 +144,7 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         delta=scalar(cfg.cbf.delta),
         alpha0=scalar(cfg.cbf.alpha0),
         alpha1=scalar(cfg.cbf.alpha1),
+        softmin_kappa=scalar(cfg.cbf.softmin_kappa),
         liveness_threshold=scalar(cfg.liveness.thresh),
         liveness_zeta=scalar(cfg.liveness.zeta),
         liveness_epsilon=scalar(cfg.liveness.epsilon),

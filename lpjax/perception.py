@@ -11,6 +11,11 @@ The cloud is never built on the fast paths: ``sim.nearest=matmul`` searches the 
 and the robot-sphere pattern directly (:mod:`lpjax.nearest`, :mod:`lpjax.fit_samples`), with the
 same slot, distance and point as a search of the built cloud (``sim.nearest=direct``).
 
+``cbf.barrier`` chooses what the CBF constraint is built from (:mod:`lpjax.composite_barrier`): the
+nearest point (the paper's), the composite soft-min over the cloud, or one row per nearest obstacle;
+with ``cbf.neighbor_motion=velocity`` the rows name each point's owner so the command can use the other
+robots' velocities.
+
 A sensor model plugs in here: the CBF controllers consume :class:`Perception` and never see how it
 was made.
 """
@@ -19,14 +24,16 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
 from lpjax import barrier as barrier_lib
+from lpjax import composite_barrier as composite_lib
 from lpjax import fit_samples as fit_lib
 from lpjax import metrics as metrics_lib
 from lpjax import nearest as nearest_lib
-from lpjax.barrier import BarrierInfo
+from lpjax.barrier import BARRIERS, BarrierInfo, BarrierRows
 from lpjax.cloud import PointCloud
 from lpjax.scenario import Scenario
 
@@ -34,10 +41,15 @@ from lpjax.scenario import Scenario
 class Perception(NamedTuple):
     """What robot i perceives at its position q: ``barrier`` (h [m^2], its gradient and Hessian, the
     nearest point) and ``static_clearance`` [m], the distance from q to the nearest static point
-    (:data:`lpjax.metrics.NO_DISTANCE` without static obstacles)."""
+    (:data:`lpjax.metrics.NO_DISTANCE` without static obstacles); ``rows``: the
+    :class:`~lpjax.barrier.BarrierRows` the CBF constraint is built from when it is not the nearest
+    point's alone (``cbf.barrier`` softmin or multi, or ``cbf.neighbor_motion=velocity``), else None.
+    ``barrier`` stays the nearest-point barrier whatever ``cbf.barrier`` is: the metrics (h < 0,
+    clearances) measure the same geometry for every barrier."""
 
     barrier: BarrierInfo
     static_clearance: Array
+    rows: BarrierRows | None = None
 
 
 def perceived_cloud(robot: Array, positions: Array, present: Array, scenario: Scenario, robot_radius: Array) -> PointCloud:
@@ -66,7 +78,7 @@ def other_robots(robot: Array, positions: Array, present: Array) -> tuple[Array,
 
 
 def perceived_nearest(robot: Array, query: Array, positions: Array, present: Array, scenario: Scenario,
-                      robot_radius: Array, search: str = "matmul") -> tuple[Array, Array, Array]:
+                      robot_radius: Array, search: str = "matmul", with_owner: bool = False):
     """Nearest point (3,) of robot ``robot``'s :func:`perceived_cloud`, its squared distance, and the
     squared distance to the nearest static point: the slot a search of the built cloud picks (XLA may
     contract c + r u into an FMA in one program and not the other, so bits can differ in the last place).
@@ -74,6 +86,8 @@ def perceived_nearest(robot: Array, query: Array, positions: Array, present: Arr
     ``search`` (static, :data:`lpjax.nearest.SEARCHES`): ``"matmul"`` screens the shared static
     table and robot-sphere pattern with one matrix product per batch (:mod:`lpjax.nearest`).
     ``query`` (3,): the robot's own position; ``positions`` (k, 3): where it sees the robots.
+    ``with_owner`` (static): also return whose point it is, () int32: the robot's index, or k for a
+    static point (also for an empty cloud).
     """
     if scenario.static_sphere_centers is not None:  # spheres of one radius: screen only the near ones
         static = nearest_lib.nearest_on_static_spheres(
@@ -90,12 +104,29 @@ def perceived_nearest(robot: Array, query: Array, positions: Array, present: Arr
     empty = ~(jnp.any(scenario.static_cloud.mask) | jnp.any(others))
     point = jnp.where(empty, query, point)
     d2 = jnp.where(use_robot, robots.squared_distance, static.squared_distance)
-    return point, d2, static.squared_distance
+    if not with_owner:
+        return point, d2, static.squared_distance
+    num_robots = positions.shape[0]
+    other = robots.index // scenario.robot_sphere_unit.shape[0]  # in other_robots' order
+    robot_index = (other + (other >= robot)).astype(jnp.int32)
+    owner = jnp.where(use_robot & ~empty, robot_index, jnp.int32(num_robots))
+    return point, d2, static.squared_distance, owner
+
+
+def _slot_owner(d2: Array, cloud: PointCloud, scenario: Scenario, num_robots: int) -> Array:
+    """Whose point the nearest slot of the built cloud is (the slot :func:`lpjax.barrier.nearest_point`
+    takes, ties to the lowest index): a robot's index, or ``num_robots`` for a static point or an empty cloud."""
+    static_count = scenario.static_cloud.points.shape[0]
+    slot = jnp.argmin(d2)
+    robot_slot = (slot >= static_count) & jnp.any(cloud.mask)
+    return jnp.where(robot_slot, (slot - static_count) // scenario.robot_sphere_unit.shape[0],
+                     num_robots).astype(jnp.int32)
 
 
 def perceive(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
              delta: Array, robot_radius: Array, derivatives: str = "analytic", hessian: str = "plane",
-             search: str = "matmul") -> Perception:
+             search: str = "matmul", barrier: str = "nearest", neighbor_motion: str = "none",
+             softmin_kappa: Array | None = None, multi_count: int = 2) -> Perception:
     """Robot ``robot``'s :class:`Perception` at ``position`` (3,) [m], seeing the other robots at
     ``view_positions`` (k, 3) where ``present`` (k,).
 
@@ -103,7 +134,20 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
     ``"quadratic_fit"`` (the 216-offset fit, each offset with its own nearest point); ``search``
     (static, :data:`lpjax.nearest.SEARCHES`): ``"matmul"`` (screened and pruned, the same results) or
     ``"direct"`` (the built cloud searched).
+
+    ``barrier`` (static, ``cbf.barrier``): ``"nearest"`` (the paper's; ``rows`` None unless
+    ``neighbor_motion="velocity"``, then one row that names the nearest point's owner),
+    ``"softmin"`` (one composite row, :func:`lpjax.composite_barrier.softmin_rows`, sharpness
+    ``softmin_kappa`` [1/m^2]) or ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
+    :func:`lpjax.composite_barrier.multi_rows`); softmin and multi need ``derivatives="analytic"``.
     """
+    if barrier not in BARRIERS:
+        raise ValueError(f"cbf.barrier: {barrier!r} is not one of {BARRIERS}")
+    if barrier != "nearest" and derivatives != "analytic":
+        raise ValueError(f"cbf.barrier={barrier}: needs fidelity.derivatives=analytic (the quadratic fit is the "
+                         "nearest-point barrier's)")
+    owner = None
+    want_owner = barrier == "nearest" and neighbor_motion != "none"
     static_count = scenario.static_cloud.points.shape[0]
     if derivatives == "analytic":
         if search == "direct":
@@ -112,28 +156,48 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
             d2 = barrier_lib.squared_distances(position, cloud)
             point, nearest_d2 = barrier_lib.nearest_point(position, cloud, d2)
             static_d2 = jnp.min(d2[:static_count])
+            if want_owner:
+                owner = _slot_owner(d2, cloud, scenario, view_positions.shape[0])
+        elif want_owner:
+            point, nearest_d2, static_d2, owner = perceived_nearest(robot, position, view_positions, present, scenario,
+                                                                    robot_radius, search, with_owner=True)
         else:  # the same nearest point, searched in the shared tables without building the cloud
             point, nearest_d2, static_d2 = perceived_nearest(robot, position, view_positions, present, scenario,
                                                              robot_radius, search)
-        barrier = barrier_lib.barrier_from_nearest(position, point, nearest_d2, delta, hessian)
+        nearest_barrier = barrier_lib.barrier_from_nearest(position, point, nearest_d2, delta, hessian)
         static_clearance = jnp.sqrt(static_d2)
     elif search == "direct":
         cloud = perceived_cloud(robot, view_positions, present, scenario, robot_radius)
         d2 = barrier_lib.squared_distances(position, cloud)
-        barrier = barrier_lib.barrier_quadratic_fit(position, cloud, delta, d2)
+        nearest_barrier = barrier_lib.barrier_quadratic_fit(position, cloud, delta, d2)
         static_clearance = jnp.sqrt(jnp.min(d2[:static_count]))
+        if want_owner:
+            owner = _slot_owner(d2, cloud, scenario, view_positions.shape[0])
     else:  # the same samples, from the shared tables, pruned around the nearest point (lpjax.fit_samples)
-        point, nearest_d2, static_d2 = perceived_nearest(robot, position, view_positions, present, scenario,
-                                                         robot_radius, search)
+        found = perceived_nearest(robot, position, view_positions, present, scenario, robot_radius, search,
+                                  with_owner=want_owner)
+        point, nearest_d2, static_d2 = found[:3]
+        owner = found[3] if want_owner else None
         other_positions, others = other_robots(robot, view_positions, present)
         minima = fit_lib.fit_minima(position, point, scenario.static_cloud.points, scenario.static_cloud.mask,
                                     scenario.robot_sphere_unit, other_positions, robot_radius, others,
                                     cover_cos=scenario.robot_sphere_cover_cos,
                                     static_sphere_centers=scenario.static_sphere_centers,
                                     static_sphere_radius=scenario.static_sphere_radius)
-        barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, delta, minima - delta**2)
+        nearest_barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, delta, minima - delta**2)
         static_clearance = jnp.sqrt(static_d2)
     # no static obstacles: no clearance to report (not the empty cloud's placeholder distance)
     static_clearance = jnp.where(jnp.any(scenario.static_cloud.mask), static_clearance,
                                  jnp.asarray(metrics_lib.NO_DISTANCE, static_clearance.dtype))
-    return Perception(barrier, static_clearance)
+    num_owners = view_positions.shape[0] + 1
+    if barrier == "softmin":
+        rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
+                                             softmin_kappa, hessian)
+    elif barrier == "multi":
+        rows = composite_lib.multi_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
+                                        multi_count, hessian)
+    elif want_owner:
+        rows = barrier_lib.rows_from_barriers(jax.tree.map(lambda x: x[None], nearest_barrier), owner[None], num_owners)
+    else:
+        rows = None
+    return Perception(nearest_barrier, static_clearance, rows)

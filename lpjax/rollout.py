@@ -102,9 +102,13 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
     [N], moment (3,) [N m], :class:`RobotDiagnostics` and the robot's next controller carry.
     """
     controller = controllers.get(config.method)
+    # the CBF's rows (cbf.barrier, cbf.neighbor_motion) only for a method that builds its constraint from them
+    reads = controller.reads_barrier_derivatives
     seen = perception.perceive(view.robot, view.state.position, view.positions, view.present, scenario,
                                params.delta, params.robot_radius, controller.perception_derivatives(config),
-                               config.hessian, config.nearest)
+                               config.hessian, config.nearest, barrier=config.barrier if reads else "nearest",
+                               neighbor_motion=config.neighbor_motion if reads else "none",
+                               softmin_kappa=params.softmin_kappa, multi_count=config.multi_count)
     command = controller.command(view, seen, plan, carry, scenario, params, config, inputs)
     thrust, moment = force_tracking(view.state, command.force, params.tracking_gains, params.plant.inertia,
                                     config.normalize_y)

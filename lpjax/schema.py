@@ -23,7 +23,7 @@ from typing import Any, Callable, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from lpjax.barrier import HESSIANS
+from lpjax.barrier import BARRIERS, HESSIANS, MULTI_COUNTS, NEIGHBOR_MOTIONS
 from lpjax.liveness import threshold_from_zeta
 from lpjax.liveness_hold import HOLDS
 from lpjax.controllers import METHODS
@@ -269,6 +269,19 @@ class Cbf:
     delta: float = key(0.1, gt=0, dynamic=True, doc="[m] safety distance")
     alpha0: float = key(4.0, ge=0, dynamic=True, doc="[1/s^2]")
     alpha1: float = key(4.0, ge=0, dynamic=True, doc="[1/s]")
+    barrier: str = key("nearest", choices=BARRIERS,
+                       doc="what the CBF constraint is built from (lpjax.composite_barrier; static): nearest: "
+                           "the nearest point (the paper's); softmin: h = -(1/kappa) log sum_j exp(-kappa h_j) over "
+                           "the cloud, one constraint; multi: one row per nearest distinct obstacle (each robot, each "
+                           "static sphere), an exact active-set QP")
+    softmin_kappa: float = key(500.0, gt=0, dynamic=True,
+                               doc="[1/m^2] cbf.barrier=softmin's sharpness: h is within log(N)/kappa below the "
+                                   "nearest-point h (500: the doorway's gap centre keeps about 2/3 of its h)")
+    multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
+                           doc="rows of cbf.barrier=multi: the m nearest obstacles (static)")
+    neighbor_motion: str = key("none", choices=NEIGHBOR_MOTIONS,
+                               doc="none: the other robots' points fixed over the step (the paper's); velocity: "
+                                   "they move at their robot's velocity, h' = 2 (q - p).(v_i - v_j) (static)")
 
 
 @dataclass
@@ -601,6 +614,11 @@ def validate(cfg) -> None:
     if data["controller"]["liveness"] and method != "livepoint":
         raise ConfigError(error_line("controller.liveness", True,
                                      f"false with controller.method={method} (only livepoint has a liveness step)"))
+    cbf = data["cbf"]
+    if cbf["barrier"] != "nearest" and data["fidelity"]["derivatives"] != "analytic":
+        raise ConfigError(error_line("cbf.barrier", cbf["barrier"],
+                                     f"nearest with fidelity.derivatives={data['fidelity']['derivatives']} (the "
+                                     "quadratic fit is the nearest-point barrier's; softmin and multi are analytic)"))
     liveness = data["liveness"]
     if liveness["hold"] != "none" and not (data["controller"]["liveness"] and method == "livepoint"):
         without = (f"controller.method={method}" if method != "livepoint" else "controller.liveness=false")

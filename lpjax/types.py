@@ -38,7 +38,8 @@ class SimConfig:
 
     By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
     stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
-    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: liveness and its
+    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier, neighbor_motion
+    and multi_count of the CBF (``cbf.*``, read by perception and LivePoint's command); liveness and its
     flags, liveness_hold, reference_trajectory, perturbation, yielding_robot for LivePoint;
     orca_max_neighbors;
     mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
@@ -69,6 +70,9 @@ class SimConfig:
     orca_max_neighbors: int = 10
     mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
     replayed_robot: int = -1
+    barrier: str = "nearest"
+    neighbor_motion: str = "none"
+    multi_count: int = 2
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -87,6 +91,16 @@ class SimConfig:
                 raise ValueError(f"{key}: {value!r} is not one of {allowed}")
         if self.nearest not in nearest_lib.SEARCHES:
             raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
+        if self.barrier not in barrier_lib.BARRIERS:
+            raise ValueError(f"cbf.barrier: {self.barrier!r} is not one of {barrier_lib.BARRIERS}")
+        if self.neighbor_motion not in barrier_lib.NEIGHBOR_MOTIONS:
+            raise ValueError(f"cbf.neighbor_motion: {self.neighbor_motion!r} is not one of "
+                             f"{barrier_lib.NEIGHBOR_MOTIONS}")
+        if self.multi_count not in barrier_lib.MULTI_COUNTS:
+            raise ValueError(f"cbf.multi_count: {self.multi_count!r} is not one of {barrier_lib.MULTI_COUNTS}")
+        if self.barrier != "nearest" and self.derivatives != "analytic":
+            raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
+                             "is the nearest-point barrier's)")
         if not -1 <= self.replayed_robot < self.num_robots:
             raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} is not -1 or a robot index "
                              f"in [0, {self.num_robots})")
@@ -95,7 +109,8 @@ class SimConfig:
 class SimParams(NamedTuple):
     """Dynamic parameters of one run (all traced arrays; a batch stacks them).
 
-    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; liveness_threshold
+    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; softmin_kappa [1/m^2]: the
+    soft-min barrier's sharpness (``cbf.barrier=softmin``); liveness_threshold
     [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
     epsilon; liveness_release_threshold [rad] and liveness_release_distance [m]: the release rules
     of ``SimConfig.liveness_hold`` (``angle``, ``passed``; :mod:`lpjax.liveness_hold`);
@@ -115,6 +130,7 @@ class SimParams(NamedTuple):
     delta: Array
     alpha0: Array
     alpha1: Array
+    softmin_kappa: Array
     liveness_threshold: Array
     liveness_zeta: Array
     liveness_epsilon: Array

@@ -35,6 +35,7 @@ from lpjax.liveness import (
 from lpjax.nominal import goal_velocity_reference, nominal_force, rebuilt_cosine_reference
 from lpjax.perception import Perception
 from lpjax.plant import QuadState
+from lpjax.active_set_qp import solve_active_set_qp
 from lpjax.qp import solve_halfspace_qp
 from lpjax.scenario import Scenario
 from lpjax.types import SimConfig, SimParams
@@ -198,13 +199,30 @@ def joint_without_liveness(step: StepView, scenario: Scenario, params: SimParams
 
 def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scenario, params: SimParams,
             config: SimConfig, inputs=None) -> Command:
-    """The nominal force, its reference speed scaled by the liveness factor, filtered by the CBF-QP."""
+    """The nominal force, its reference speed scaled by the liveness factor, filtered by the CBF-QP.
+
+    The constraint: the nearest-point barrier's one row (``cbf.barrier=nearest``, the paper's), or the
+    rows perception built (``seen.rows``: the soft-min's one row, or ``multi``'s m rows), with the other
+    robots' velocities in h' and h'' under ``cbf.neighbor_motion=velocity``
+    (:func:`lpjax.barrier.force_cbf_rows`). One row: the closed-form QP; several: the exact active-set QP
+    (:mod:`lpjax.active_set_qp`), whose infeasible steps count in ``qp_infeasible_steps``."""
     plant = params.plant
     force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
                                           view.previous_position, scenario, params, config)
-    normal, offset = barrier_lib.force_cbf_constraint(seen.barrier, view.state.velocity, plant.mass, plant.gravity,
-                                                      params.alpha0, params.alpha1)
-    qp = solve_halfspace_qp(force_nominal, normal, offset)
+    if seen.rows is None:
+        normal, offset = barrier_lib.force_cbf_constraint(seen.barrier, view.state.velocity, plant.mass,
+                                                          plant.gravity, params.alpha0, params.alpha1)
+        qp = solve_halfspace_qp(force_nominal, normal, offset)
+        return Command(qp.solution, qp.active, qp.feasible, carry)
+    owner_velocities = None
+    if config.neighbor_motion == "velocity":  # the robots' velocities, then the static obstacles' (zero)
+        owner_velocities = jnp.concatenate([view.velocities, jnp.zeros((1, 3), view.velocities.dtype)])
+    normals, offsets = barrier_lib.force_cbf_rows(seen.rows, view.state.velocity, owner_velocities, plant.mass,
+                                                  plant.gravity, params.alpha0, params.alpha1)
+    if normals.shape[0] == 1:
+        qp = solve_halfspace_qp(force_nominal, normals[0], offsets[0])
+    else:
+        qp = solve_active_set_qp(force_nominal, normals, offsets)
     return Command(qp.solution, qp.active, qp.feasible, carry)
 
 
