@@ -49,7 +49,15 @@ def sample_states(name, count, seed):
 def proxsuite_qp(h, g, c, d):
     """proxsuite dense on min 1/2 x'Hx + g'x s.t. Cx <= d. Its primal-infeasibility test
     (default eps_primal_inf 1e-4) misfires on these well-posed problems with multipliers ~1e4,
-    so it is tightened; the stopping tolerance is absolute 1e-10."""
+    so it is tightened; the stopping tolerance is absolute 1e-10.
+
+    proxsuite is given the equivalent problem with each row of C scaled to unit norm (the same
+    feasible set, so the same solution x): on rows scaled by 0.01 ... 100 it otherwise needs up to
+    75,000 iterations (10 s) for one QP of the random sample below, 200 of them most of the
+    suite's time; normalized, at most 862 (0.1 s). The solver under test gets the rows as built."""
+    norms = np.linalg.norm(c, axis=1)
+    scale = np.where(norms > 0, norms, 1.0)
+    c, d = c / scale[:, None], d / scale
     qp = proxsuite.proxqp.dense.QP(h.shape[0], 0, c.shape[0])
     qp.settings.eps_abs = 1e-10
     qp.settings.eps_rel = 0.0
@@ -255,7 +263,10 @@ def slsqp(x0, goal, centers, radii, mask, params, start_inputs):
 
 def test_sqp_converges_and_is_a_local_minimum():
     """60 SQP iterations reach the SQP tolerance at most sample states, and SLSQP (numpy, on the
-    nonconvex problem) started there finds nothing better nearby."""
+    nonconvex problem) started there finds nothing better nearby. Only SLSQP runs that end
+    successfully at a feasible point are evidence: scipy >= 1.16's SLSQP stops on 4 of these 8
+    states with 'Positive directional derivative for linesearch' at an infeasible point (measured
+    with scipy 1.17.1), and where it stopped says nothing about the SQP's solution."""
     params = mpc.make_mpc_params(dtype=jnp.float64)
     s = sample_states("intersection", 8, seed=8)
     default = solve_states(s, mpc.MPCConfig(), params)
@@ -264,17 +275,18 @@ def test_sqp_converges_and_is_a_local_minimum():
     assert np.all(status != mpc.FAILED) and np.mean(status != mpc.MAX_ITERATIONS) >= 0.75
     gap = np.abs(np.asarray(default.inputs[:, 0]) - np.asarray(converged.inputs[:, 0])).max()
     moves = []
-    for i in np.nonzero(status != mpc.MAX_ITERATIONS)[0][:4]:
+    for i in np.nonzero(status != mpc.MAX_ITERATIONS)[0]:
         centers, radii, mask = mpc.obstacle_tracks(
             s["obstacles"], jnp.asarray(s["other_position"][i]), jnp.asarray(s["other_velocity"][i]), True, params, HORIZON
         )
         x0 = np.concatenate([s["position"][i], s["velocity"][i]])
         res, u, feasible = slsqp(x0, s["goal"][i], centers, radii, mask, params, np.asarray(converged.inputs[i]))
-        if feasible:
+        if res.success and feasible:
             assert res.fun >= float(converged.cost[i]) - 1e-7 * (1 + abs(float(converged.cost[i])))
-        moves.append(np.abs(u - np.asarray(converged.inputs[i])).max())
-    print(f"intersection: SQP 3 it vs 60 it max |u0 gap| {gap:.2e}; SLSQP from the SQP solution moves {max(moves):.2e}")
-    assert max(moves) < 1e-4
+            moves.append(np.abs(u - np.asarray(converged.inputs[i])).max())
+    print(f"intersection: SQP 3 it vs 60 it max |u0 gap| {gap:.2e}; SLSQP from the SQP solution moves "
+          f"{max(moves):.2e} ({len(moves)} SLSQP runs ended successfully)")
+    assert len(moves) >= 3 and max(moves) < 1e-4
 
 
 @pytest.mark.slow
