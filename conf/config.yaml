@@ -72,6 +72,7 @@ cbf:
   alpha1: 4.0            # [1/s]
   barrier: nearest       # nearest (the paper's) | softmin (composite over the cloud) | multi (a row per nearest obstacle)
   softmin_kappa: 500.0   # [1/m^2] cbf.barrier=softmin: h within log(N)/kappa below the nearest-point h
+  softmin_hessian: obstacle  # cbf.barrier=softmin: obstacle (without the between-obstacle term) | exact
   multi_count: 2         # cbf.barrier=multi: rows, one per nearest obstacle (2..4)
   neighbor_motion: none  # none (the paper's: other robots fixed over the step) | velocity (their velocity in h')
 

@@ -84,6 +84,9 @@ BARRIERS = ("nearest", "softmin", "multi")
 #: cbf.neighbor_motion: the other robots' points fixed over the step (the paper's), or moving at their
 #: velocity (:func:`force_cbf_rows`).
 NEIGHBOR_MOTIONS = ("none", "velocity")
+#: cbf.softmin_hessian: the soft-min row's Hessian -- each obstacle's own soft-min curvature without the
+#: transfer of weight between obstacles (default), or the exact one (lpjax.composite_barrier.softmin_rows).
+SOFTMIN_CURVATURES = ("obstacle", "exact")
 #: cbf.multi_count: rows of the multi barrier (the active-set QP enumerates 2^m active sets).
 MULTI_COUNTS = (2, 3, 4)
 
@@ -254,6 +257,13 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
     soft-min the exact second derivative of -(1/kappa) log sum exp(-kappa h_j) when each p_j moves at
     its owner's velocity. The constraint is  (grad h / m) . F + [h'' - grad h . F / m] + alpha1 h'
     + alpha0 h >= 0. Invalid rows are (0, 1): always satisfied.
+
+    Why relative velocity: with the other robot fixed (``none``) a robot brakes only for its own
+    approach, and the neighbour's move over the step carries contacts about one step inside the
+    boundary. With it, each robot of a pair brakes for the whole closing speed; what neither can
+    know is the other's acceleration over the step (taken as zero): when the drift
+    h''|_{F=mg e3} + alpha1 h' + alpha0 h is positive both may still accelerate towards each other
+    by up to that drift, so the pair's joint condition holds only up to it.
     """
     grad = rows.gradient
     if owner_velocities is None:

@@ -20,8 +20,11 @@ counterexample of tests/test_safety_properties.py). Two remedies, both selected 
   exact with H_j = 2 I (``fidelity.hessian=point``). With ``plane`` (the default) each point's 2 I is
   replaced by its tangent-plane Hessian 2 n_j n_j^T <= 2 I, for the reason the nearest-point barrier
   uses it (:func:`lpjax.barrier.barrier_analytic`: a sampled surface curves less than a point); the
-  result is below the exact Hessian (a smaller h'' prediction: conservative). Still one constraint,
-  so the closed-form QP stays.
+  result is below the exact Hessian. The constraint uses neither as is: at the ridge between two
+  obstacles grad h vanishes while the exact Hessian's transfer of weight between them grows with
+  kappa, so perception gives the row each obstacle's own soft-min curvature and leaves that transfer
+  out (``cbf.softmin_hessian``, :func:`softmin_rows`). Still one constraint, so the closed-form QP
+  stays.
 
 - ``multi`` -- one nearest-point row per obstacle for the m nearest distinct obstacles (each other
   robot's sphere, each static sphere), solved by :mod:`lpjax.active_set_qp`.
@@ -53,7 +56,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax import barrier as barrier_lib
-from lpjax.barrier import EMPTY_CLOUD_SQUARED_DISTANCE, BarrierRows, sum_of_squares
+from lpjax.barrier import EMPTY_CLOUD_SQUARED_DISTANCE, SOFTMIN_CURVATURES, BarrierRows, sum_of_squares
 from lpjax.cloud import PointCloud
 
 #: Candidate spheres the soft-min keeps per query (static): the nearest obstacles by lower bound. Four
@@ -229,11 +232,28 @@ def _sphere_moments(moments: Array, w: Array, r: Array) -> tuple[Array, Array, A
 
 
 def softmin_rows(robot: Array, query: Array, positions: Array, present: Array, scenario, delta: Array,
-                 robot_radius: Array, kappa: Array, hessian: str = "plane", count: int = SOFTMIN_SPHERES
-                 ) -> tuple[BarrierRows, PruningBound]:
+                 robot_radius: Array, kappa: Array, hessian: str = "point", count: int = SOFTMIN_SPHERES,
+                 curvature: str = "obstacle") -> tuple[BarrierRows, PruningBound]:
     """The soft-min barrier of robot ``robot``'s cloud at ``query`` (3,) as one
     :class:`~lpjax.barrier.BarrierRows` row, split by owner (for ``cbf.neighbor_motion``), over the
     ``count`` candidate spheres (static), with the :class:`PruningBound` of what the rest can change.
+
+    ``hessian`` (static): each point's own Hessian H_j, ``"point"`` (2 I, exact) or ``"plane"``.
+    ``curvature`` (static, :data:`SOFTMIN_CURVATURES`, ``cbf.softmin_hessian``): the Hessian the row
+    carries. Split the weights by obstacle g (a sampled sphere; W_g its share, gbar_g its mean
+    gradient): the exact Hessian is
+
+        hess h = sum_g W_g (Hbar_g - kappa Cov_g(g_j)) - kappa sum_g W_g (gbar_g - grad h)(gbar_g - grad h)^T,
+
+    each obstacle's own soft-min curvature (the sliding of the weights along its surface), then the
+    transfer of weight between obstacles. ``"exact"`` keeps both. ``"obstacle"`` drops the transfer
+    term: where two obstacles' gradients oppose (the ridge between the doorway's wall spheres, a
+    corridor's entrance) grad h vanishes while the transfer term grows with kappa |gbar_a - gbar_b|^2
+    (about -45 v_x^2 across the doorway's gap at kappa = 500), so the CBF would ask for an unbounded
+    force along a vanishing normal (measured: robots flung at 100 m/s, numerical failures). The
+    dropped term is negative semidefinite: ``"obstacle"`` over-predicts h'' by it (not conservative
+    where the nearest obstacle changes). The owner split then carries kappa = 0 (every owner's
+    curvature is in owner_hessian), for ``"exact"`` the raw moments (``force_cbf_rows``).
 
     Proof of the bound. Write Z_K = sum_K exp(-kappa h_j), Z_D = sum_D exp(-kappa h_j). Every dropped
     point has h_j >= L, so Z_D <= N_D exp(-kappa L), and Z_K >= exp(-kappa h_K,min); hence
@@ -245,6 +265,8 @@ def softmin_rows(robot: Array, query: Array, positions: Array, present: Array, s
     (for d_L < d*: at most its value at d*, and exp(-kappa (d*^2 - delta^2)) <= exp(-kappa L)).
     Summing the N_D terms gives eps_w 2 max(d_L, d*).
     """
+    if curvature not in SOFTMIN_CURVATURES:
+        raise ValueError(f"cbf.softmin_hessian: {curvature!r} is not one of {SOFTMIN_CURVATURES}")
     k = positions.shape[0]
     dtype = query.dtype
     unit = scenario.robot_sphere_unit
@@ -252,48 +274,54 @@ def softmin_rows(robot: Array, query: Array, positions: Array, present: Array, s
     chosen, dropped_lower, dropped_spheres = select_spheres(query, spheres, count)
     d2, w = sphere_squared_distances(query, chosen, unit)  # (S, M)
     valid = jnp.broadcast_to(chosen.valid[:, None], d2.shape)
-    owners = [jax.nn.one_hot(chosen.owner, k + 1, dtype=dtype)]  # (S, k + 1)
+    d2_min = jnp.min(jnp.where(valid, d2, EMPTY_CLOUD_SQUARED_DISTANCE))
     if loose is not None:
         loose_d2 = barrier_lib.squared_distances(query, loose)
-        d2_min = jnp.minimum(jnp.min(jnp.where(valid, d2, EMPTY_CLOUD_SQUARED_DISTANCE)), jnp.min(loose_d2))
-    else:
-        d2_min = jnp.min(jnp.where(valid, d2, EMPTY_CLOUD_SQUARED_DISTANCE))
+        d2_min = jnp.minimum(d2_min, jnp.min(loose_d2))
     # unnormalised weights, shifted by the smallest squared distance (no overflow)
     e = jnp.where(valid, jnp.exp(-kappa * (jnp.where(valid, d2, d2_min) - d2_min)), 0.0)
     table = _unit_table(unit)
+    # per obstacle: sum e, sum e g, sum e g g^T, sum e H_j  (S,), (S, 3), (S, 3, 3), (S, 3, 3)
     e0, first, second = _sphere_moments(e @ table, w, chosen.radius)
     if hessian == "point":
-        curvature = 2.0 * e0[:, None, None] * jnp.eye(3, dtype=dtype)
+        own = 2.0 * e0[:, None, None] * jnp.eye(3, dtype=dtype)
     elif hessian == "plane":  # g g^T / (2 d^2) per point: the same moments with weights e / (2 d^2)
         positive = d2 > 0
         scaled = jnp.where(positive, e / jnp.where(positive, 2.0 * d2, 1.0), 0.0)
-        _, _, curvature = _sphere_moments(scaled @ table, w, chosen.radius)
+        _, _, own = _sphere_moments(scaled @ table, w, chosen.radius)
         at_point = jnp.sum(jnp.where(positive, 0.0, e), axis=1)
-        curvature = curvature + 2.0 * at_point[:, None, None] * jnp.eye(3, dtype=dtype)
+        own = own + 2.0 * at_point[:, None, None] * jnp.eye(3, dtype=dtype)
     else:
         raise ValueError(f"fidelity.hessian: {hessian!r} is not one of {barrier_lib.HESSIANS}")
-    owner = owners[0]
-    by_owner_gradient = jnp.einsum("so,si->oi", owner, first)
-    by_owner_moment = jnp.einsum("so,sij->oij", owner, second)
-    by_owner_hessian = jnp.einsum("so,sij->oij", owner, curvature)
-    total = jnp.sum(e0)
-    if loose is not None:  # the static points without sphere centres: directly, all of them (owner k)
+    owner = jax.nn.one_hot(chosen.owner, k + 1, dtype=dtype)  # (S, k + 1)
+    if loose is not None:  # the static points without sphere centres: one more obstacle (owner k), all its points
         le = jnp.where(loose.mask, jnp.exp(-kappa * (jnp.where(loose.mask, loose_d2, d2_min) - d2_min)), 0.0)
         lg = 2.0 * (query - loose.points)
-        static = jax.nn.one_hot(k, k + 1, dtype=dtype)
-        by_owner_gradient = by_owner_gradient + static[:, None] * (le @ lg)[None]
-        by_owner_moment = by_owner_moment + static[:, None, None] * jnp.einsum("n,ni,nj->ij", le, lg, lg)[None]
-        by_owner_hessian = by_owner_hessian + static[:, None, None] * _point_hessians(le, lg, loose_d2, hessian,
-                                                                                     dtype)[None]
-        total = total + jnp.sum(le)
+        e0 = jnp.concatenate([e0, jnp.sum(le)[None]])
+        first = jnp.concatenate([first, (le @ lg)[None]])
+        second = jnp.concatenate([second, jnp.einsum("n,ni,nj->ij", le, lg, lg)[None]])
+        own = jnp.concatenate([own, _point_hessians(le, lg, loose_d2, hessian, dtype)[None]])
+        owner = jnp.concatenate([owner, jax.nn.one_hot(k, k + 1, dtype=dtype)[None]])
+    total = jnp.sum(e0)
     norm = jnp.where(total > 0, total, 1.0)
-    by_owner_gradient, by_owner_moment, by_owner_hessian = (x / norm for x in (by_owner_gradient, by_owner_moment,
-                                                                                  by_owner_hessian))
+    by_owner_gradient = jnp.einsum("so,si->oi", owner, first) / norm
     gradient = jnp.sum(by_owner_gradient, axis=0)
-    hess = jnp.sum(by_owner_hessian, axis=0) - kappa * (jnp.sum(by_owner_moment, axis=0) - jnp.outer(gradient, gradient))
+    if curvature == "exact":
+        by_owner_hessian = jnp.einsum("so,sij->oij", owner, own) / norm
+        by_owner_moment = jnp.einsum("so,sij->oij", owner, second) / norm
+        hess = (jnp.sum(by_owner_hessian, axis=0)
+                - kappa * (jnp.sum(by_owner_moment, axis=0) - jnp.outer(gradient, gradient)))
+        row_kappa = jnp.asarray(kappa, dtype)
+    else:  # each obstacle's own: sum e (H_j) - kappa (sum e g g^T - (sum e g)(sum e g)^T / sum e)
+        safe = jnp.where(e0 > 0, e0, 1.0)
+        spread = second - first[:, :, None] * first[:, None, :] / safe[:, None, None]
+        by_owner_hessian = jnp.einsum("so,sij->oij", owner, own - kappa * spread) / norm
+        by_owner_moment = jnp.zeros_like(by_owner_hessian)
+        hess = jnp.sum(by_owner_hessian, axis=0)
+        row_kappa = jnp.zeros((), dtype)
     value = _value(d2_min, total, delta, kappa)
     rows = BarrierRows(value[None], gradient[None], hess[None], by_owner_gradient[None], by_owner_hessian[None],
-                       by_owner_moment[None], jnp.asarray(kappa, dtype), (total > 0)[None])
+                       by_owner_moment[None], row_kappa, (total > 0)[None])
     # the bound on the dropped spheres' points
     points_dropped = dropped_spheres * unit.shape[0]
     gap = jnp.where(jnp.isfinite(dropped_lower), dropped_lower**2 - d2_min, jnp.inf)

@@ -99,6 +99,7 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         barrier=str(cfg.cbf.barrier),
         neighbor_motion=str(cfg.cbf.neighbor_motion),
         multi_count=int(cfg.cbf.multi_count),
+        softmin_hessian=str(cfg.cbf.softmin_hessian),
     )
 
 

@@ -126,7 +126,8 @@ def _slot_owner(d2: Array, cloud: PointCloud, scenario: Scenario, num_robots: in
 def perceive(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
              delta: Array, robot_radius: Array, derivatives: str = "analytic", hessian: str = "plane",
              search: str = "matmul", barrier: str = "nearest", neighbor_motion: str = "none",
-             softmin_kappa: Array | None = None, multi_count: int = 2) -> Perception:
+             softmin_kappa: Array | None = None, multi_count: int = 2, softmin_hessian: str = "obstacle"
+             ) -> Perception:
     """Robot ``robot``'s :class:`Perception` at ``position`` (3,) [m], seeing the other robots at
     ``view_positions`` (k, 3) where ``present`` (k,).
 
@@ -138,7 +139,9 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
     ``barrier`` (static, ``cbf.barrier``): ``"nearest"`` (the paper's; ``rows`` None unless
     ``neighbor_motion="velocity"``, then one row that names the nearest point's owner),
     ``"softmin"`` (one composite row, :func:`lpjax.composite_barrier.softmin_rows`, sharpness
-    ``softmin_kappa`` [1/m^2]) or ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
+    ``softmin_kappa`` [1/m^2], Hessian per ``softmin_hessian``; each point's own Hessian is the exact
+    2 I -- ``hessian`` is the nearest-point rows' choice, the soft-min carries its sliding itself) or
+    ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
     :func:`lpjax.composite_barrier.multi_rows`); softmin and multi need ``derivatives="analytic"``.
     """
     if barrier not in BARRIERS:
@@ -192,7 +195,7 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
     num_owners = view_positions.shape[0] + 1
     if barrier == "softmin":
         rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
-                                             softmin_kappa, hessian)
+                                             softmin_kappa, "point", curvature=softmin_hessian)
     elif barrier == "multi":
         rows = composite_lib.multi_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
                                         multi_count, hessian)

@@ -108,7 +108,8 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
                                params.delta, params.robot_radius, controller.perception_derivatives(config),
                                config.hessian, config.nearest, barrier=config.barrier if reads else "nearest",
                                neighbor_motion=config.neighbor_motion if reads else "none",
-                               softmin_kappa=params.softmin_kappa, multi_count=config.multi_count)
+                               softmin_kappa=params.softmin_kappa, multi_count=config.multi_count,
+                               softmin_hessian=config.softmin_hessian)
     command = controller.command(view, seen, plan, carry, scenario, params, config, inputs)
     thrust, moment = force_tracking(view.state, command.force, params.tracking_gains, params.plant.inertia,
                                     config.normalize_y)

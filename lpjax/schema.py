@@ -23,7 +23,7 @@ from typing import Any, Callable, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from lpjax.barrier import BARRIERS, HESSIANS, MULTI_COUNTS, NEIGHBOR_MOTIONS
+from lpjax.barrier import BARRIERS, HESSIANS, MULTI_COUNTS, NEIGHBOR_MOTIONS, SOFTMIN_CURVATURES
 from lpjax.liveness import threshold_from_zeta
 from lpjax.liveness_hold import HOLDS
 from lpjax.controllers import METHODS
@@ -277,6 +277,10 @@ class Cbf:
     softmin_kappa: float = key(500.0, gt=0, dynamic=True,
                                doc="[1/m^2] cbf.barrier=softmin's sharpness: h is within log(N)/kappa below the "
                                    "nearest-point h (500: the doorway's gap centre keeps about 2/3 of its h)")
+    softmin_hessian: str = key("obstacle", choices=SOFTMIN_CURVATURES,
+                               doc="cbf.barrier=softmin's Hessian (static): obstacle: each obstacle's own soft-min "
+                                   "curvature, without the transfer of weight between obstacles (unbounded where their "
+                                   "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
                            doc="rows of cbf.barrier=multi: the m nearest obstacles (static)")
     neighbor_motion: str = key("none", choices=NEIGHBOR_MOTIONS,

@@ -38,10 +38,10 @@ class SimConfig:
 
     By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
     stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
-    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier, neighbor_motion
-    and multi_count of the CBF (``cbf.*``, read by perception and LivePoint's command); liveness and its
-    flags, liveness_hold, reference_trajectory, perturbation, yielding_robot for LivePoint;
-    orca_max_neighbors;
+    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier,
+    neighbor_motion, multi_count and softmin_hessian of the CBF (``cbf.*``, read by perception and
+    LivePoint's command); liveness and its flags, liveness_hold, reference_trajectory, perturbation,
+    yielding_robot for LivePoint; orca_max_neighbors;
     mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
     (normalize_y).
     """
@@ -73,6 +73,7 @@ class SimConfig:
     barrier: str = "nearest"
     neighbor_motion: str = "none"
     multi_count: int = 2
+    softmin_hessian: str = "obstacle"
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -96,6 +97,9 @@ class SimConfig:
         if self.neighbor_motion not in barrier_lib.NEIGHBOR_MOTIONS:
             raise ValueError(f"cbf.neighbor_motion: {self.neighbor_motion!r} is not one of "
                              f"{barrier_lib.NEIGHBOR_MOTIONS}")
+        if self.softmin_hessian not in barrier_lib.SOFTMIN_CURVATURES:
+            raise ValueError(f"cbf.softmin_hessian: {self.softmin_hessian!r} is not one of "
+                             f"{barrier_lib.SOFTMIN_CURVATURES}")
         if self.multi_count not in barrier_lib.MULTI_COUNTS:
             raise ValueError(f"cbf.multi_count: {self.multi_count!r} is not one of {barrier_lib.MULTI_COUNTS}")
         if self.barrier != "nearest" and self.derivatives != "analytic":
