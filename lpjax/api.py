@@ -26,12 +26,13 @@ not started yet) and its persistent compile cache (``mc.devices``, ``mc.compile_
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import re
-from typing import ClassVar, Sequence
+from typing import Sequence
 
 import numpy as np
 import pandas as pd
+
+from lpjax.results import Records, Results  # noqa: F401 (the API's types, re-exported)
 
 #: Keys a column of :func:`run_points`' ``points`` may not be, and why.
 NOT_PER_POINT = {
@@ -43,93 +44,6 @@ NOT_PER_POINT = {
 }
 
 _PLAIN = re.compile(r"[A-Za-z_][A-Za-z0-9_\-./]*\Z")
-
-
-@dataclasses.dataclass(frozen=True, repr=False)
-class Records:
-    """The recorded runs (``record=[...]``) of one static group, as labelled arrays.
-
-    The leading axis ``run`` is the recorded run j (of every grid point of the group that recorded
-    it): ``point[j]`` is its grid point, ``run[j]`` its index within the point (0 = nominal),
-    ``seed[j]`` its seed, ``rows.iloc[j]`` its row of :attr:`Results.runs`. Axis ``step`` is the
-    control step t = 0 … sim.steps − 1: each array holds the value at the *end* of step t, at
-    ``time[t]`` = (t + 1) · sim.control_dt [s]. Axis ``robot`` is the scenario's order
-    (``robot[i]`` its name, with the paper's label), axis ``xyz`` is (x, y, z). :attr:`DIMS` names
-    each array's axes. Floats are in ``sim.dtype``, as the rollout computed them (the values
-    trajectories.npz holds).
-    """
-
-    point: np.ndarray  #: (run,) int64
-    run: np.ndarray  #: (run,) int64
-    seed: np.ndarray  #: (run,) int64
-    time: np.ndarray  #: (step,) float64 [s]
-    robot: tuple  #: (robot,) str
-    position: np.ndarray  #: (run, step, robot, xyz) [m]
-    velocity: np.ndarray  #: (run, step, robot, xyz) [m/s]
-    barrier_value: np.ndarray  #: (run, step, robot) [m^2]: h = min ||q - p||^2 - delta^2 over the robot's cloud
-    liveness_flag: np.ndarray  #: (run, step) bool: the liveness step acted
-    arrived: np.ndarray  #: (run, step, robot) bool
-    status: np.ndarray  #: (run, step) str: running, success, collision, ... (lpjax.metrics.STATUS_NAMES)
-    rows: pd.DataFrame  #: the recorded runs' rows of Results.runs, in axis-run order
-
-    #: Each array's axes.
-    DIMS: ClassVar[dict] = {
-        "point": ("run",), "run": ("run",), "seed": ("run",), "time": ("step",), "robot": ("robot",),
-        "position": ("run", "step", "robot", "xyz"), "velocity": ("run", "step", "robot", "xyz"),
-        "barrier_value": ("run", "step", "robot"), "liveness_flag": ("run", "step"),
-        "arrived": ("run", "step", "robot"), "status": ("run", "step"),
-    }
-    #: The labels of axis ``xyz``.
-    XYZ: ClassVar[tuple] = ("x", "y", "z")
-    #: The arrays with a leading ``run`` axis and a ``step`` axis.
-    ARRAYS: ClassVar[tuple] = ("position", "velocity", "barrier_value", "liveness_flag", "arrived", "status")
-
-    def index(self, point: int, run: int) -> int:
-        """Position j on axis ``run`` of run ``run`` of grid point ``point`` (KeyError if not recorded)."""
-        found = np.flatnonzero((self.point == point) & (self.run == run))
-        if not len(found):
-            raise KeyError(f"run {run} of point {point} is not recorded here (recorded: "
-                           f"{list(zip(self.point.tolist(), self.run.tolist()))})")
-        return int(found[0])
-
-    def trajectory(self, point: int, run: int) -> dict:
-        """One recorded run's arrays (axes as :attr:`DIMS` without ``run``), and its ``time``."""
-        j = self.index(point, run)
-        return {"time": self.time, **{name: getattr(self, name)[j] for name in self.ARRAYS}}
-
-    def __repr__(self) -> str:
-        runs, steps, robots = self.position.shape[:3]
-        return f"Records({runs} runs x {steps} steps x {robots} robots; points {sorted(set(self.point.tolist()))})"
-
-
-@dataclasses.dataclass(frozen=True, repr=False)
-class Results:
-    """What a sweep produced (:func:`run`, :func:`run_points`).
-
-    ``runs``: one row per run, the frame runs.parquet holds (same columns and dtypes; docs/sweeps.md
-    names every column; ``point`` indexes :attr:`points`, ``run`` 0 is the nominal run); rows in
-    the command's order (static group by group, then point, then run). ``summary``: one row per grid
-    point, the frame summary.csv is written from (rates in percent, Wilson 95 % intervals).
-    ``records``: one :class:`Records` per static group with recorded runs (``record=[...]``; empty
-    without), in the order of trajectories.npz's ``group<g>_``. ``points``: one row per grid point
-    (index ``point``), a column per swept key with the value that ran. ``config``: each grid point's
-    resolved config as a plain dict (config.yaml's ``points[i].config``). ``meta``: what meta.json
-    holds (provenance, compile and run times per static group in ``meta["groups"]``); its
-    ``outputs`` lists the files written. ``output_dir``: where they are, None when nothing was
-    written.
-    """
-
-    runs: pd.DataFrame
-    summary: pd.DataFrame
-    records: tuple
-    points: pd.DataFrame
-    config: tuple
-    meta: dict
-    output_dir: str | None = None
-
-    def __repr__(self) -> str:
-        return (f"Results({len(self.runs)} runs, {len(self.points)} points, {len(self.meta.get('groups', []))} static "
-                f"groups, {len(self.records)} recorded groups, output_dir={self.output_dir!r})")
 
 
 def override_value(value) -> str:
@@ -208,35 +122,10 @@ def _execute(points, out_dir, progress: bool, command: str) -> Results:
 
 
 def _results(result: dict) -> Results:
-    from omegaconf import OmegaConf
+    from lpjax.sweep import make_results
 
-    from lpjax.sweep import grid_value
-
-    configs = result["configs"]
-    points = pd.DataFrame({key: [grid_value(cfg, key) for cfg, _ in configs] for key in result["grid_keys"]},
-                          index=pd.RangeIndex(len(configs), name="point"))
-    return Results(runs=result["runs"], summary=result["summary"],
-                   records=tuple(_records(record) for record in result["records"]), points=points,
-                   config=tuple(OmegaConf.to_container(cfg) for cfg, _ in configs), meta=result["meta"],
-                   output_dir=result["output_dir"])
-
-
-def _records(record: dict) -> Records:
-    """:class:`Records` from one group's record of :func:`lpjax.sweep.record_runs` (with its rows)."""
-    from lpjax.metrics import STATUS_NAMES
-    from lpjax.report import robot_names
-
-    r, cfg = record["records"], record["cfg"]
-    rows = record["rows"].reset_index(drop=True)
-    steps, robots = r.position.shape[1], r.position.shape[2]
-    return Records(
-        point=rows["point"].to_numpy(np.int64), run=np.asarray(record["run"], np.int64),
-        seed=rows["seed"].to_numpy(np.int64),
-        time=(np.arange(steps) + 1) * float(cfg.sim.control_dt),
-        robot=tuple(robot_names(robots, cfg.scenario.get("paper_labels"))),
-        position=np.asarray(r.position), velocity=np.asarray(r.velocity), barrier_value=np.asarray(r.barrier_value),
-        liveness_flag=np.asarray(r.liveness_flag, bool), arrived=np.asarray(r.arrived, bool),
-        status=np.asarray(STATUS_NAMES)[np.asarray(r.status)], rows=rows)
+    return make_results(result["runs"], result["summary"], result["records"], result["configs"], result["grid_keys"],
+                        result["meta"], result["output_dir"])
 
 
 def run(overrides: Sequence[str], runs: int | None = None, seed: int | None = None, record=None, *,

@@ -455,6 +455,22 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             "written": written, "grid_keys": grid_keys, "records": records}
 
 
+def make_results(runs, summary, records, configs, grid_keys, meta, output_dir):
+    """The sweep's tables and recorded groups as :class:`lpjax.results.Results` (the API's type):
+    ``points`` a column per swept key with the value that ran, ``config`` each point's resolved
+    config as a plain dict, ``records`` each recorded group's :class:`~lpjax.results.Records`."""
+    import pandas as pd
+    from omegaconf import OmegaConf
+
+    from lpjax.results import Results, records_from_sweep
+
+    points = pd.DataFrame({key: [grid_value(cfg, key) for cfg, _ in configs] for key in grid_keys},
+                          index=pd.RangeIndex(len(configs), name="point"))
+    return Results(runs=runs, summary=summary, records=tuple(records_from_sweep(record) for record in records),
+                   points=points, config=tuple(OmegaConf.to_container(cfg) for cfg, _ in configs), meta=meta,
+                   output_dir=output_dir)
+
+
 def utc_now() -> str:
     """The current UTC time, ISO 8601 to the second (``2024-05-01T12:00:00Z``)."""
     import datetime
