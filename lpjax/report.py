@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import textwrap
 
 import numpy as np
@@ -29,7 +30,31 @@ FILE_NOTES = {
     "meta.json": "lpjax/Python/JAX versions, commit, command, seed, device, compile and run times",
     "trajectories.npz": "the recorded runs' states at every step",
     "trajectories.png": "the recorded runs seen from above",
+    "distances.png": "per step: distance between robots, clearance to obstacles, safety boundaries",
+    "liveness.png": "per step: the liveness angle against liveness.thresh, activations marked",
+    "speeds.png": "speed profiles, time in the constrained region shaded",
+    "animation.gif": "the recorded runs moving, from above",
+    "animation.mp4": "the recorded runs moving, from above",
+    "arrival_times.png": "each robot's arrival times per grid point",
+    "heatmap.png": "rates over two swept keys, Wilson 95 % intervals",
 }
+#: Notes of the files whose names carry a key or a group: the prefix before it.
+FILE_NOTE_PREFIXES = {"rates_": "success, collision, deadlock rates against {}, Wilson 95 % bands"}
+
+
+def file_note(name: str) -> str:
+    """What a written file holds (:data:`FILE_NOTES`; ``<figure>_g<g>.png``: that of one recorded
+    group; ``rates_<key>.png``: against that key); empty when unknown."""
+    if name in FILE_NOTES:
+        return FILE_NOTES[name]
+    stem, dot, ext = name.rpartition(".")
+    group = re.fullmatch(r"(.+)_g(\d+)", stem)
+    if group and f"{group.group(1)}.{ext}" in FILE_NOTES:
+        return FILE_NOTES[f"{group.group(1)}.{ext}"] + f" (recorded group {group.group(2)})"
+    for prefix, note in FILE_NOTE_PREFIXES.items():
+        if stem.startswith(prefix):
+            return note.format(stem[len(prefix):])
+    return ""
 
 
 def wrap(text: str, indent: str = "", hang: str | None = None) -> list[str]:
@@ -365,7 +390,7 @@ def file_lines(output_dir: str, written: dict, runs: int, points: int) -> list[s
     lines = [f"wrote {os.path.abspath(output_dir)}{os.sep}"]
     width = max(len(name) for name in written)
     for name in [n for n in FILE_NOTES if n in written] + sorted(n for n in written if n not in FILE_NOTES):
-        note = FILE_NOTES.get(name, "")
+        note = file_note(name)
         if name == "runs.parquet":
             note = f"{_plural(runs, 'row')}, " + note
         elif name == "summary.csv":

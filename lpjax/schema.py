@@ -354,6 +354,7 @@ class ConfigSchema:
     metrics: Metrics = field(default_factory=Metrics)
     mc: Mc = field(default_factory=Mc)
     record: List[int] = key([], check=_run_indices, doc="run indices whose trajectories are kept")
+    plots: bool = key(False, doc="write the figures (lpjax.plots, docs/figures.md) beside the results at the end")
 
 
 ConfigStore.instance().store(name="lpjax_schema", node=ConfigSchema)

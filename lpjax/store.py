@@ -34,7 +34,7 @@ MANIFEST = "manifest.json"
 CHUNK_DIR = "chunks"
 
 #: Keys that do not change any run's result, left out of the fingerprint.
-NOT_FINGERPRINTED = ("mc.devices", "mc.compile_cache", "record")
+NOT_FINGERPRINTED = ("mc.devices", "mc.compile_cache", "record", "plots")
 
 
 _UMASK = os.umask(0)

@@ -417,9 +417,16 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
                 from lpjax.plots import plot_trajectories, save_records
 
                 written["trajectories.npz"] = os.path.join(output_dir, "trajectories.npz")
-                written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
                 save_records(written["trajectories.npz"], records)
-                plot_trajectories(written["trajectories.png"], records)
+                if not first.plots:  # plots=true writes it with the other figures
+                    written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
+                    plot_trajectories(written["trajectories.png"], records)
+            if first.plots:  # every figure the results support (lpjax.plots, docs/figures.md)
+                from lpjax.plots import write_figures
+
+                figures, _ = write_figures(make_results(runs, summary, records, configs, grid_keys, {}, output_dir),
+                                           output_dir)
+                written.update(figures)
             written["meta.json"] = os.path.join(output_dir, "meta.json")
         seeds = sorted({int(cfg.mc.seed) for cfg, _ in configs})
         meta = {
