@@ -20,7 +20,8 @@ PROG = "lpjax.plot"
 
 
 def parse(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(prog=f"python -m {PROG}", description=__doc__.split("\n\n")[0],
+    parser = argparse.ArgumentParser(prog=f"python -m {PROG}", description="Write every figure a run directory's files "
+                                     "support (docs/figures.md) and list them.",
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dir", metavar="RUN_DIR", help="a sweep's output directory (hydra.run.dir)")
     parser.add_argument("--out", metavar="DIR", default=None, help="write the figures here (default: RUN_DIR)")
