@@ -190,9 +190,20 @@ def explain(frame, cfg) -> list[str]:
             if not shallow and str(_node(cfg, "fidelity.derivatives", "")) == "quadratic_fit":
                 text += (" Contacts this deep are far past that boundary: the barrier's derivatives here are the "
                          "released code's 216-point quadratic fit (fidelity.derivatives=quadratic_fit).")
-            text += (" The barrier follows only the single nearest point of the cloud: when that point switches "
-                     "(the other robot, then the wall; one obstacle, then the next) the robot is already moving "
-                     f"into the new one. The method's known behaviour, not a fault: {KNOWN_BEHAVIOUR}.")
+            barrier = str(_node(cfg, "cbf.barrier", "nearest"))
+            if barrier == "softmin":
+                text += (" The constraint is the soft-min over the cloud (cbf.barrier=softmin): an obstacle ahead "
+                         "enters its weights only once its h is within a few 1/cbf.softmin_kappa of the nearest "
+                         "one's, about when the nearest point would switch.")
+            elif barrier == "multi":
+                text += (f" The constraint has a row for each of the {_node(cfg, 'cbf.multi_count', 2)} nearest "
+                         "obstacles (cbf.barrier=multi): an obstacle beyond them enters the rows only when it "
+                         "becomes one of the nearest.")
+            else:
+                text += (" The barrier follows only the single nearest point of the cloud: when that point switches "
+                         "(the other robot, then the wall; one obstacle, then the next) the robot is already moving "
+                         "into the new one.")
+            text += f" The method's known behaviour, not a fault: {KNOWN_BEHAVIOUR}."
         paragraphs.append(text)
     if len(robot):
         distance = robot.min_robot_distance.to_numpy(float)
