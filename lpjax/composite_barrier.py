@@ -17,14 +17,19 @@ counterexample of tests/test_safety_properties.py). Two remedies, both selected 
       grad h = sum_j w_j g_j,
       hess h = sum_j w_j H_j - kappa (sum_j w_j g_j g_j^T - grad h grad h^T),
 
-  exact with H_j = 2 I (``fidelity.hessian=point``). With ``plane`` (the default) each point's 2 I is
-  replaced by its tangent-plane Hessian 2 n_j n_j^T <= 2 I, for the reason the nearest-point barrier
-  uses it (:func:`lpjax.barrier.barrier_analytic`: a sampled surface curves less than a point); the
-  result is below the exact Hessian. The constraint uses neither as is: at the ridge between two
-  obstacles grad h vanishes while the exact Hessian's transfer of weight between them grows with
-  kappa, so perception gives the row each obstacle's own soft-min curvature and leaves that transfer
-  out (``cbf.softmin_hessian``, :func:`softmin_rows`). Still one constraint, so the closed-form QP
-  stays.
+  exact with H_j = 2 I (:func:`softmin_barrier`, the reference, also offers each point's tangent-plane
+  2 n_j n_j^T <= 2 I, the nearest-point barrier's ``plane``, giving a Hessian below the exact one).
+  The constraint's row (:func:`softmin_rows`) takes H_j = 2 I -- the weights' sliding along a
+  surface is already in the covariance term, so the plane Hessian would count it twice (measured,
+  with it: robots flung at ~100 m/s at the intersection's corridor entrance, 3 numerical failures in
+  64 doorway runs) -- and by default leaves out the covariance's transfer of weight between
+  obstacles (``cbf.softmin_hessian=obstacle``): at the ridge between two obstacles grad h vanishes
+  while that term grows with kappa, so the CBF asks for a large force along a vanishing normal
+  (measured on 64 intersection runs: 33 successes with ``exact``, 58 with ``obstacle``). What this
+  gives up: the row over-predicts h'' by the dropped (negative semidefinite) term where the nearest
+  obstacle changes.
+  Still one constraint, so the closed-form QP stays. The composite gives up some room: in the
+  doorway's gap centre h = 0.0082 m^2 at kappa = 500 against the nearest point's 0.0127 m^2.
 
 - ``multi`` -- one nearest-point row per obstacle for the m nearest distinct obstacles (each other
   robot's sphere, each static sphere), solved by :mod:`lpjax.active_set_qp`.
@@ -249,9 +254,9 @@ def softmin_rows(robot: Array, query: Array, positions: Array, present: Array, s
     transfer of weight between obstacles. ``"exact"`` keeps both. ``"obstacle"`` drops the transfer
     term: where two obstacles' gradients oppose (the ridge between the doorway's wall spheres, a
     corridor's entrance) grad h vanishes while the transfer term grows with kappa |gbar_a - gbar_b|^2
-    (about -45 v_x^2 across the doorway's gap at kappa = 500), so the CBF would ask for an unbounded
-    force along a vanishing normal (measured: robots flung at 100 m/s, numerical failures). The
-    dropped term is negative semidefinite: ``"obstacle"`` over-predicts h'' by it (not conservative
+    (about -45 v_x^2 across the doorway's gap at kappa = 500), so the CBF asks for a large force along
+    a vanishing normal (64 intersection runs: 33 successes with ``"exact"``, 58 with ``"obstacle"``).
+    The dropped term is negative semidefinite: ``"obstacle"`` over-predicts h'' by it (not conservative
     where the nearest obstacle changes). The owner split then carries kappa = 0 (every owner's
     curvature is in owner_hessian), for ``"exact"`` the raw moments (``force_cbf_rows``).
 

@@ -279,7 +279,7 @@ class Cbf:
                                    "nearest-point h (500: the doorway's gap centre keeps about 2/3 of its h)")
     softmin_hessian: str = key("obstacle", choices=SOFTMIN_CURVATURES,
                                doc="cbf.barrier=softmin's Hessian (static): obstacle: each obstacle's own soft-min "
-                                   "curvature, without the transfer of weight between obstacles (unbounded where their "
+                                   "curvature, without the transfer of weight between obstacles (~kappa where their "
                                    "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
                            doc="rows of cbf.barrier=multi: the m nearest obstacles (static)")
