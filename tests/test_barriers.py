@@ -221,6 +221,33 @@ def test_softmin_row_hessians_exact_and_per_obstacle():
             np.testing.assert_allclose(per_obstacle.gradient[0], exact.gradient[0], rtol=1e-12, atol=1e-12)
 
 
+def test_static_spheres_of_several_radii_are_searched_as_one_cloud():
+    """Without one static radius the scenario stores no sphere centres: the soft-min keeps all static
+    points (exact against the reference) and multi counts the static cloud as one obstacle."""
+    rng = np.random.default_rng(6)
+    centers = rng.uniform(-1.5, 1.5, size=(4, 2))
+    starts = rng.uniform(-1.5, 1.5, size=(3, 2))
+    scenario = make_scenario(starts.tolist(), starts.tolist(), centers.tolist(), [0.2, 0.25, 0.3, 0.35],
+                             point_budget=800, dtype=jnp.float64)
+    assert scenario.static_sphere_centers is None
+    positions = jnp.asarray(np.concatenate([starts, np.zeros((3, 1))], axis=1))
+    present = jnp.ones(3, bool)
+    points, owner, obstacle = cloud_by_owner(0, positions, present, scenario, 0.1)
+    soft = jax.jit(lambda q: cb.softmin_rows(0, q, positions, present, scenario, 0.1, 0.1, 60.0, count=8)[0])
+    multi = jax.jit(lambda q: cb.multi_rows(0, q, positions, present, scenario, 0.1, 0.1, 3))
+    for _ in range(10):
+        q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
+        value, gradient, share = reference_softmin_parts(q, points, owner, 0.1, 60.0, 4)
+        rows = soft(jnp.asarray(q))
+        np.testing.assert_allclose(rows.value[0], value, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(rows.gradient[0], gradient, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(rows.owner_gradient[0], share, rtol=1e-9, atol=1e-10)
+        d2 = np.sum((points - q) ** 2, axis=1)
+        group = np.where(owner == 3, -1, obstacle)  # the static points: one obstacle
+        per = sorted(d2[group == i].min() - 0.01 for i in np.unique(group))
+        np.testing.assert_allclose(np.asarray(multi(jnp.asarray(q)).value), per[:3], rtol=1e-12, atol=1e-12)
+
+
 # ----- one row per obstacle -----
 
 
