@@ -22,6 +22,13 @@ pruned search uses that under ``vmap``: for a batch of C queries,
 
 Under a second, outer ``vmap`` (e.g. over robots in the ``simultaneous`` order) the check's
 ``lax.cond`` becomes a select and both branches run: correct, but no faster.
+
+Reverse mode. The pruned search is a ``custom_vmap`` rule, which JAX cannot linearize, so a
+gradient through ``"matmul"`` fails. ``"indexed"`` (the gradient mode's, :mod:`lpjax.sensitivity`)
+runs the same search on its inputs under ``stop_gradient`` for the slot only, and recomputes that
+slot's point and squared distance from the inputs with plain arithmetic: the same slot, a
+derivative through the chosen point (the slot itself, an argmin, has none: where the nearest slot
+switches the derivative jumps), values equal up to the last place.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 from jax import Array
+from jax.ad_checkpoint import checkpoint_name
 
 from lpjax.barrier import sum_of_squares
 
@@ -48,7 +56,10 @@ SCREEN_TOLERANCE_EPS = 16.0
 BLOCK = 32
 CANDIDATES = 2
 
-SEARCHES = ("direct", "matmul")
+#: ``direct``: the straightforward search; ``matmul``: the screened one (same results; not
+#: reverse-differentiable); ``indexed``: matmul's slot with the point and distance recomputed
+#: differentiably (the gradient mode's; not a ``sim.nearest`` choice of the config).
+SEARCHES = ("direct", "matmul", "indexed")
 
 
 class Nearest(NamedTuple):
@@ -291,6 +302,9 @@ def nearest_in_cloud(query: Array, points: Array, mask: Array, search: str = "ma
     args = (query, points, mask, jnp.zeros((1, 3), points.dtype), jnp.ones((), points.dtype), jnp.ones((1,), bool))
     if search == "direct":
         return _direct(*args, affine=False)
+    if search == "indexed":
+        found = _search(False, block, candidates)(*jax.lax.stop_gradient(args))
+        return _recomputed(found.index, *args, affine=False)
     return _search(False, block, candidates)(*args)
 
 
@@ -305,7 +319,28 @@ def nearest_on_spheres(query: Array, unit: Array, centers: Array, radius: Array,
     args = (query, unit, jnp.ones(unit.shape[:1], bool), centers, jnp.asarray(radius, unit.dtype), sphere_mask)
     if search == "direct":
         return _direct(*args, affine=True)
+    if search == "indexed":
+        found = _search(True, block, candidates)(*jax.lax.stop_gradient(args))
+        return _recomputed(found.index, *args, affine=True)
     return _search(True, block, candidates)(*args)
+
+
+#: The name (``jax.ad_checkpoint.checkpoint_name``) of the slot ``"indexed"`` chose.
+SLOT_NAME = "lpjax_nearest_slot"
+
+
+def _recomputed(index, query, table, slot_mask, base, scale, group_mask, affine: bool) -> Nearest:
+    """The slot ``index`` (flat, group-major, as the searches return it) with its point and squared
+    distance recomputed from the inputs (``"indexed"``): reverse mode flows through the query, the
+    group bases and the scale, never through the slot's choice."""
+    # named, so that a checkpointed step can keep the slot instead of searching again (lpjax.sensitivity)
+    index = checkpoint_name(jax.lax.stop_gradient(index), SLOT_NAME)
+    slots = table.shape[0]
+    group, slot = index // slots, index % slots
+    point = base[group] + scale * table[slot] if affine else table[slot]
+    d2 = sum_of_squares(point - query)
+    d2 = jnp.where(group_mask[group] & slot_mask[slot], d2, jnp.asarray(EMPTY_CLOUD_SQUARED_DISTANCE, d2.dtype))
+    return Nearest(d2, index, point)
 
 
 def _check(search: str) -> None:
@@ -393,5 +428,9 @@ def nearest_on_static_spheres(query: Array, points: Array, mask: Array, centers:
     _check(search)
     if search == "direct":
         return nearest_in_cloud(query, points, mask, "direct")
-    return _static_search(sphere_candidates, block, candidates)(query, points, mask, centers,
-                                                               jnp.asarray(radius, points.dtype), unit)
+    args = (query, points, mask, centers, jnp.asarray(radius, points.dtype), unit)
+    if search == "indexed":  # the stored points: the derivative flows through the query only
+        found = _static_search(sphere_candidates, block, candidates)(*jax.lax.stop_gradient(args))
+        return _recomputed(found.index, query, points, mask, jnp.zeros((1, 3), points.dtype),
+                           jnp.ones((), points.dtype), jnp.ones((1,), bool), affine=False)
+    return _static_search(sphere_candidates, block, candidates)(*args)
