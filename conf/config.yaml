@@ -103,4 +103,11 @@ mc:
   devices: 0         # JAX devices a chunk is sharded over (0: all local devices)
   compile_cache: "${oc.env:LPJAX_COMPILE_CACHE,'~/.cache/lpjax/jax-cache'}"   # JAX persistent compilation cache: $LPJAX_COMPILE_CACHE if set, else ~/.cache/lpjax/jax-cache (null: off)
 
+sensitivity:         # lpjax.sensitivity: gradients through the simulator (docs/sensitivity.md)
+  relax: false                 # smooth liveness threshold, arrival, run end (lpjax/relax.py); lpjax.sensitivity sets it true unless given
+  liveness_temperature: 0.02   # [rad] relax: a pair acts with weight sigmoid((liveness.thresh - ell) / T)
+  fade_time: 0.1               # [s] relax: an arrived robot flies on and fades from the others' view
+  distance_temperature: 0.01   # [m] the distance outcomes' soft minimum over time (log-sum-exp)
+  region_temperature: 0.02     # [m] the smooth edge of the constrained region's weight
+
 record: []           # run indices whose trajectories are kept and plotted

@@ -100,6 +100,7 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         neighbor_motion=str(cfg.cbf.neighbor_motion),
         multi_count=int(cfg.cbf.multi_count),
         softmin_hessian=str(cfg.cbf.softmin_hessian),
+        relax=bool(cfg.sensitivity.relax),
     )
 
 
@@ -164,6 +165,8 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         orca=orca_params(cfg, dtype),
         mpc=mpc_params(cfg, dtype),
         path_lookahead=scalar(cfg.mpnet.lookahead),
+        liveness_temperature=scalar(cfg.sensitivity.liveness_temperature),
+        fade_time=scalar(cfg.sensitivity.fade_time),
     )
 
 

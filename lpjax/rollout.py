@@ -18,6 +18,11 @@ the method (``config.method``, a :class:`lpjax.controllers.base.Controller`):
    static obstacles) and numerical faults, and the metrics accumulated. A finished run is masked:
    its states no longer change.
 
+With ``SimConfig.relax`` (``sensitivity.relax``, the gradient mode's: :mod:`lpjax.relax`) what moves
+is decoupled from what is scored: the robots fly on after arrival (fading from the others' view) and
+after the run's end, the liveness threshold is a sigmoid; arrival, collisions and the metrics are
+scored as without it. Off (the default), none of that code is traced.
+
 Static configuration (:class:`~lpjax.types.SimConfig`, hashable) selects code paths and shapes;
 everything in :class:`~lpjax.types.SimParams` is a traced array, so a sweep over it never recompiles.
 """
@@ -33,6 +38,7 @@ from jax import Array
 from lpjax import controllers
 from lpjax import metrics as metrics_lib
 from lpjax import perception
+from lpjax import relax as relax_lib
 from lpjax.controllers.base import Plan, RobotView, StepView
 from lpjax.plant import QuadState, advance, rest_state
 from lpjax.scenario import Scenario
@@ -58,6 +64,7 @@ class RolloutCarry(NamedTuple):
     step: Array
     controller: Any  # each robot's controller carry, leading axis k (e.g. a warm start; () if none)
     joint: Any = ()  # the joint stage's carry, one per run (Controller.joint_init; () if none)
+    crossing: Any = ()  # SimConfig.relax: each robot's arrival-crossing time (k,) [s] (lpjax.relax); else ()
 
 
 class StepRecord(NamedTuple):
@@ -139,10 +146,20 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     # the replayed robot is a pre-programmed obstacle: not controlled, scored only as an obstacle
     controlled = moving & ~replayed
     dtype = carry.states.position.dtype
+    # who moves and is seen: the robots scored as on their way, or with SimConfig.relax (lpjax.relax)
+    # every robot until a numerical failure, an arrived one fading from the others' view
+    flying, flying_present, flying_moving, flying_controlled, presence = running, present, moving, controlled, None
+    if config.relax:
+        step_start = carry.step.astype(dtype) * params.control_dt
+        flying = relax_lib.flying(metrics.status, planning_failed)
+        flying_present = jnp.ones_like(present)
+        flying_moving = jnp.broadcast_to(flying, present.shape)
+        flying_controlled = flying_moving & ~replayed
+        presence = relax_lib.presence(carry.crossing, step_start, params.fade_time)
 
     # 1. plan: the controller's joint stage from the step-start states
-    plan = controller.joint(StepView(carry.states, moving, controlled, running, carry.step, carry.joint), scenario,
-                            params, config)
+    plan = controller.joint(StepView(carry.states, flying_moving, flying_controlled, running, carry.step, carry.joint,
+                                     presence), scenario, params, config)
     # the shared clock at each robot's turn: one control period per moving robot before it
     turn_clock = metrics.clock + params.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
 
@@ -150,8 +167,12 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     def move(robot, loop_states):
         state = jax.tree.map(lambda x: x[robot], loop_states)
         robot_carry = jax.tree.map(lambda x: x[robot], carry.controller)
-        view = RobotView(robot, state, view_positions(robot, loop_states.position, carry, config),
-                         loop_states.velocity, present, turn_clock[robot], carry.previous_positions[robot])
+        seen = view_positions(robot, loop_states.position, carry, config)
+        if config.relax:
+            seen = relax_lib.seen_positions(seen, state.position, carry.crossing, step_start, params.fade_time,
+                                            params.collision_distance)
+        view = RobotView(robot, state, seen, loop_states.velocity, flying_present, turn_clock[robot],
+                         carry.previous_positions[robot])
         thrust, moment, diag, next_carry = robot_command(view, plan, robot_carry, scenario, params, config, inputs)
         after_substep = None if controller.substep_filter is None else controller.substep_filter(
             view, plan, params, config)
@@ -164,10 +185,10 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
                                         velocity=inputs.replay_velocity[step_index, robot])
             new_state = jax.tree.map(lambda r, n: jnp.where(replayed[robot], r, n), replay, new_state)
         finite = _finite((new_state, thrust, moment))
-        keep = moving[robot] & finite
+        keep = flying_moving[robot] & finite
         new_state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)
         next_carry = jax.tree.map(lambda n, o: jnp.where(keep, n, o), next_carry, robot_carry)
-        return new_state, diag, finite | ~moving[robot], next_carry
+        return new_state, diag, finite | ~flying_moving[robot], next_carry
 
     if config.order == "sequential":
 
@@ -242,9 +263,13 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
         steps_run=metrics.steps_run + running.astype(jnp.int32),
     )
     # like the states, an ended run's joint carry no longer changes
-    joint_carry = jax.tree.map(lambda n, o: jnp.where(running, n, o), plan.carry, carry.joint)
+    joint_carry = jax.tree.map(lambda n, o: jnp.where(flying, n, o), plan.carry, carry.joint)
+    crossing = carry.crossing
+    if config.relax:
+        crossing = relax_lib.update_crossing(crossing, jnp.linalg.norm(carry.states.position - scenario.goals, axis=-1),
+                                             goal_distance, params.arrival_radius, step_start, params.control_dt)
     new_carry = RolloutCarry(states, carry.states.position, arrived, updated, carry.step + 1, controller_carry,
-                             joint_carry)
+                             joint_carry, crossing)
     record = None
     if config.record:
         record = StepRecord(states.position, states.velocity, diags.barrier_value, plan.activated, arrived, status)
@@ -264,6 +289,7 @@ def initial_carry(positions: Array, config: SimConfig) -> RolloutCarry:
         step=jnp.asarray(0, jnp.int32),
         controller=controller.init(config, positions.dtype),
         joint=controller.joint_init(config, positions.dtype),
+        crossing=relax_lib.initial_crossing(config.num_robots, positions.dtype) if config.relax else (),
     )
 
 
@@ -285,7 +311,8 @@ def rollout(positions: Array, scenario: Scenario, params: SimParams, config: Sim
     carry = initial_carry(positions, config)
     if config.early_exit and not config.record:
         # an ended run's carry no longer changes (every update is masked by its status), so stopping
-        # at its end gives the same metrics and states; batched by vmap, the loop runs until every
+        # at its end gives the same metrics and states (with SimConfig.relax the same metrics: the
+        # relaxed robots fly on, unscored); batched by vmap, the loop runs until every
         # run of the batch has ended -- the batch stops early when all its runs collide or arrive
         def unfinished(carry):
             return (carry.step < config.steps) & (carry.metrics.status == metrics_lib.RUNNING)

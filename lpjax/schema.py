@@ -337,6 +337,22 @@ class Mc:
 
 
 @dataclass
+class Sensitivity:
+    """The gradient mode's settings (lpjax.sensitivity, docs/sensitivity.md)."""
+
+    relax: bool = key(False, doc="the smooth liveness threshold, arrival and run end of lpjax.relax (static; "
+                                 "lpjax.sensitivity turns it on unless set false)")
+    liveness_temperature: float = key(0.02, gt=0, dynamic=True,
+                                      doc="[rad] relax: a pair acts with weight sigmoid((thresh - ell) / T)")
+    fade_time: float = key(0.1, gt=0, dynamic=True,
+                           doc="[s] relax: an arrived robot fades from the others' view over about this time")
+    distance_temperature: float = key(0.01, gt=0, dynamic=True,
+                                      doc="[m] soft minimum over time of the distance outcomes (log-sum-exp)")
+    region_temperature: float = key(0.02, gt=0, dynamic=True,
+                                    doc="[m] width of the smooth edge of the constrained region's weight")
+
+
+@dataclass
 class ConfigSchema:
     scenario: ScenarioSchema = field(default_factory=ScenarioSchema)
     controller: ControllerSchema = field(default_factory=ControllerSchema)
@@ -353,6 +369,7 @@ class ConfigSchema:
     sensor: Sensor = field(default_factory=Sensor)
     metrics: Metrics = field(default_factory=Metrics)
     mc: Mc = field(default_factory=Mc)
+    sensitivity: Sensitivity = field(default_factory=Sensitivity)
     record: List[int] = key([], check=_run_indices, doc="run indices whose trajectories are kept")
     plots: bool = key(False, doc="write the figures (lpjax.plots, docs/figures.md) beside the results at the end")
 
@@ -430,7 +447,8 @@ def _unwrap(annotation) -> tuple[Any, bool]:
 
 def _schema_classes():
     return {cls.__name__: cls for cls in (Region, Obstacles, ScenarioSchema, ControllerSchema, Orca, Mpc, Mpnet, FidelitySchema, Sim,
-                                          Plant, Nominal, Tracking, Cbf, Liveness, Sensor, Metrics, Mc, ConfigSchema)}
+                                          Plant, Nominal, Tracking, Cbf, Liveness, Sensor, Metrics, Mc, Sensitivity,
+                                          ConfigSchema)}
 
 
 def _walk(cls, prefix: str, leaves: dict, nodes: dict) -> None:

@@ -43,7 +43,8 @@ class SimConfig:
     LivePoint's command); liveness and its flags, liveness_hold, reference_trajectory, perturbation,
     yielding_robot for LivePoint; orca_max_neighbors;
     mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
-    (normalize_y).
+    (normalize_y); ``relax`` (``sensitivity.relax``): the gradient mode's smooth liveness threshold,
+    arrival and run end (:mod:`lpjax.relax`; off: the simulator as it is).
     """
 
     num_robots: int
@@ -74,6 +75,7 @@ class SimConfig:
     neighbor_motion: str = "none"
     multi_count: int = 2
     softmin_hessian: str = "obstacle"
+    relax: bool = False
 
     def __post_init__(self):
         if self.order not in ORDERS:
@@ -125,7 +127,9 @@ class SimParams(NamedTuple):
     contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
     obstacle clearance < robot_radius - tolerance); orca: RVO2's agent
     parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
-    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``).
+    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``);
+    liveness_temperature [rad] and fade_time [s]: the relaxations' (``SimConfig.relax``,
+    :mod:`lpjax.relax`; unused without it).
     """
 
     plant: PlantParams
@@ -153,6 +157,8 @@ class SimParams(NamedTuple):
     orca: orca_lib.ORCAParams
     mpc: mpc_lib.MPCParams
     path_lookahead: Array
+    liveness_temperature: Array
+    fade_time: Array
 
 
 class RunInputs(NamedTuple):

@@ -45,7 +45,9 @@ class StepView(NamedTuple):
     states: every robot's state (leading axis k); moving (k,) bool: present (not arrived) and the
     run still running; controlled (k,) bool: moving and flown by the method (a replayed robot is
     not); running () bool; step () int: the control step index; carry: the joint stage's carry
-    from the previous step (``Controller.joint_init`` at the first; ``()`` if the method keeps none).
+    from the previous step (``Controller.joint_init`` at the first; ``()`` if the method keeps none);
+    presence (k,) in (0, 1]: with ``SimConfig.relax`` how far each robot has faded after its arrival
+    (:func:`lpjax.relax.presence`), else None.
     """
 
     states: QuadState
@@ -54,6 +56,7 @@ class StepView(NamedTuple):
     running: Array
     step: Array
     carry: Any = ()
+    presence: Any = None
 
 
 class RobotView(NamedTuple):

@@ -27,6 +27,7 @@ from lpjax import liveness_hold
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
 from lpjax.liveness import (
     deadlock_flag,
+    liveness_angle,
     project_to_cone,
     project_to_liveness_set,
     speed_scale,
@@ -47,13 +48,15 @@ class LivenessDecision(NamedTuple):
     flagged (): any pair flagged; speed_factor (k,): factor on each robot's reference speed
     (``perturbation="speed_reference"``); yields (k,) bool: the robot yields in a flagged pair;
     partner (k,) int: the partner it yields to (the slowest such one), whose current speed the
-    velocity-state perturbation reads.
+    velocity-state perturbation reads; yield_weight (k,) in [0, 1]: with ``SimConfig.relax`` how much
+    the robot yields (:func:`relaxed_liveness_decision`), else None.
     """
 
     flagged: Array
     speed_factor: Array
     yields: Array
     partner: Array
+    yield_weight: Array | None = None
 
 
 def nominal_force_command(robot, state: QuadState, speed_factor, reference_time, stale_start, scenario: Scenario,
@@ -139,6 +142,38 @@ def liveness_decision(states: QuadState, moving: Array, params: SimParams, confi
     return LivenessDecision(jnp.any(flag), factor, jnp.any(yields_to, axis=1), partner)
 
 
+def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array | None, params: SimParams,
+                              config: SimConfig) -> LivenessDecision:
+    """The liveness step with the threshold relaxed (``SimConfig.relax``, :mod:`lpjax.relax`).
+
+    Pair (i, j) acts with weight w = sigmoid((ell_thresh - ell) / T) (T = ``params.liveness_temperature``
+    [rad]; times the hard approach test with ``liveness_approaching_only``, which switches where
+    ell = pi/2, w ~ 0 there; times both robots' ``presence`` (k,), or 1 if None) instead of the flag
+    ell <= ell_thresh. Robot i's reference-speed factor is prod_j (1 + w_ij (f_ij - 1)), f_ij the
+    hard step's factor in pair (i, j) (its roles, hence who yields, stay the hard rule's);
+    ``yield_weight`` 1 - prod_j (1 - w_ij [i yields to j]) blends the velocity-state perturbation.
+    ``flagged``, ``yields`` and ``partner`` are the hard step's (the metrics count its activations).
+    """
+    flag, pair, roles, speed, new_speed = _flags_and_roles(states, moving, params, config)
+    relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
+    relative_velocity = states.velocity[None, :, :] - states.velocity[:, None, :]
+    angle = jax.vmap(jax.vmap(lambda dp, dv: liveness_angle(dp, dv, params.liveness_epsilon, config.liveness_fold)))(
+        relative_position, relative_velocity)
+    weight = jax.nn.sigmoid((params.liveness_threshold - angle) / params.liveness_temperature)
+    if config.liveness_approaching_only:
+        weight = jnp.where(jnp.sum(relative_position * relative_velocity, axis=-1) < 0, weight, 0.0)
+    weight = jnp.where(pair, weight, 0.0)
+    if presence is not None:
+        weight = weight * presence[:, None] * presence[None, :]
+    factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
+    speed_factor = jnp.prod(1.0 + weight * (factor - 1.0), axis=1)
+    yield_weight = 1.0 - jnp.prod(1.0 - jnp.where(roles, weight, 0.0), axis=1)
+    yields_to = flag & roles
+    # the partner of the velocity-state perturbation: the heaviest pair it yields in (hard: the slowest flagged)
+    partner = jnp.argmax(jnp.where(roles & pair, weight, -1.0), axis=1)
+    return LivenessDecision(jnp.any(flag), speed_factor, jnp.any(yields_to, axis=1), partner, yield_weight)
+
+
 def liveness_step(states: QuadState, moving: Array, held, params: SimParams, config: SimConfig):
     """The liveness step with ``config.liveness_hold``: (:class:`LivenessDecision`, the next held state).
 
@@ -181,7 +216,10 @@ def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConf
     k = config.num_robots
     dtype = step.states.position.dtype
     held = step.carry
-    if config.liveness:
+    if config.liveness and config.relax and config.liveness_hold == "none":  # lpjax.relax's smooth threshold
+        decision = relaxed_liveness_decision(step.states, step.controlled, step.presence, params, config)
+        decision = decision._replace(flagged=decision.flagged & step.running)
+    elif config.liveness:
         decision, held = liveness_step(step.states, step.controlled, held, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
     else:
@@ -237,6 +275,8 @@ def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimCo
 
     def after_substep(sub: QuadState) -> QuadState:
         scaled = velocity_state_perturbation(sub.velocity, partner_speed, params.liveness_zeta)
+        if decision.yield_weight is not None:  # SimConfig.relax: blended by how much the robot yields
+            return sub._replace(velocity=sub.velocity + decision.yield_weight[view.robot] * (scaled - sub.velocity))
         return sub._replace(velocity=jnp.where(perturbed, scaled, sub.velocity))
 
     return after_substep
