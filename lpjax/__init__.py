@@ -4,7 +4,8 @@ The Python API (:mod:`lpjax.api`, for notebooks and scripts; the same sweeps as
 ``python -m lpjax.sweep``):
 
 - :func:`lpjax.run` -- overrides as on the command line (bare-comma sweeps too) -> :class:`Results`;
-- :func:`lpjax.run_points` -- an arbitrary set of points (a DataFrame of dotted keys) -> :class:`Results`.
+- :func:`lpjax.run_points` -- an arbitrary set of points (a DataFrame of dotted keys) -> :class:`Results`;
+- :mod:`lpjax.sensitivity` -- outcomes of a rollout and their gradients in dynamic keys (docs/sensitivity.md).
 
 One module per concept, each a set of pure functions on small pytrees:
 
@@ -33,8 +34,12 @@ def __getattr__(name: str):
         from lpjax import api
 
         return getattr(api, name)
+    if name == "sensitivity":  # a submodule, imported on first use
+        import importlib
+
+        return importlib.import_module("lpjax.sensitivity")
     raise AttributeError(f"module 'lpjax' has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_API))
+    return sorted(set(globals()) | set(_API) | {"sensitivity"})
