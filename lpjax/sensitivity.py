@@ -511,8 +511,9 @@ def _combine(base, tangent, e):
 
 
 #: XLA compiler options of the programs here (None: JAX's defaults). A short check may trade run
-#: time for compile time, e.g. {"xla_backend_optimization_level": 0} (about 3x less compile time,
-#: 3x more run time, measured on this project's CPU; tests/test_sensitivity.py does).
+#: time for compile time, e.g. {"xla_backend_optimization_level": 1} (measured on 2 shared CPU cores,
+#: a 150-step gradient of 16 runs: compile plus run 40 s; 47 s at level 0, whose code runs 3x slower;
+#: the default level compiles longer; tests/test_sensitivity.py uses level 1).
 COMPILER_OPTIONS: dict | None = None
 _LOWER_ONLY = False
 

@@ -268,10 +268,10 @@ WEIGHTS = {"soft_min_robot_distance": 1.0, "soft_min_obstacle_clearance": 1.0, "
 def test_gradient_matches_finite_differences(monkeypatch):
     """Every key named in issue 18, intersection, 150 steps (the robots meet, the liveness step acts,
     both arrive at about 2.8 s), float64, relaxed (the default): the gradient of a weighted sum of every outcome (one jax.grad)
-    against the sum of their difference quotients. The direct search and XLA's -O0 (a third of the
-    compile time; the indexed search is checked against direct above, through the rollout and per
-    outcome in the slow tests)."""
-    monkeypatch.setattr(sensitivity, "COMPILER_OPTIONS", {"xla_backend_optimization_level": 0})
+    against the sum of their difference quotients. The direct search and XLA's -O1 (the least compile
+    plus run time measured here, about 55 s on 2 cores with a cold cache; the indexed search is checked
+    against direct above, through the rollout and per outcome in the slow tests)."""
+    monkeypatch.setattr(sensitivity, "COMPILER_OPTIONS", {"xla_backend_optimization_level": 1})
     overrides = ["scenario=intersection", "sim.dtype=float64", "sim.steps=150", "sim.nearest=direct"]
     frame = sensitivity.gradient(overrides, WEIGHTS, KEYS, runs=3)
     quotient = sensitivity.finite_difference(overrides, None, KEYS, runs=3)
