@@ -99,17 +99,22 @@ def _check_list(name: str, overrides) -> list[str]:
 
 
 @contextlib.contextmanager
-def cli_precision():
-    """JAX's x64 switched off for the duration, as a fresh ``python -m lpjax.sweep`` starts (the
-    sweep turns it on for sim.dtype=float64); the process's setting is restored afterwards."""
+def x64(on: bool):
+    """JAX's x64 set to ``on`` for the duration; the process's setting is restored afterwards."""
     import jax
 
     before = bool(jax.config.jax_enable_x64)
-    jax.config.update("jax_enable_x64", False)
+    jax.config.update("jax_enable_x64", on)
     try:
         yield
     finally:
         jax.config.update("jax_enable_x64", before)
+
+
+def cli_precision():
+    """JAX's x64 switched off for the duration, as a fresh ``python -m lpjax.sweep`` starts (the
+    sweep turns it on for sim.dtype=float64); the process's setting is restored afterwards."""
+    return x64(False)
 
 
 def _execute(points, out_dir, progress: bool, command: str) -> Results:

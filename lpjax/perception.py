@@ -113,6 +113,13 @@ def perceived_nearest(robot: Array, query: Array, positions: Array, present: Arr
     return point, d2, static.squared_distance, owner
 
 
+def _nearest_and_owner(robot, query, positions, present, scenario, robot_radius, search, want_owner: bool):
+    """:func:`perceived_nearest`'s point, squared distance and static squared distance, and the point's
+    owner where ``want_owner`` (static; else None)."""
+    found = perceived_nearest(robot, query, positions, present, scenario, robot_radius, search, with_owner=want_owner)
+    return (*found, None) if not want_owner else found
+
+
 def _slot_owner(d2: Array, cloud: PointCloud, scenario: Scenario, num_robots: int) -> Array:
     """Whose point the nearest slot of the built cloud is (the slot :func:`lpjax.barrier.nearest_point`
     takes, ties to the lowest index): a robot's index, or ``num_robots`` for a static point or an empty cloud."""
@@ -161,12 +168,9 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
             static_d2 = jnp.min(d2[:static_count])
             if want_owner:
                 owner = _slot_owner(d2, cloud, scenario, view_positions.shape[0])
-        elif want_owner:
-            point, nearest_d2, static_d2, owner = perceived_nearest(robot, position, view_positions, present, scenario,
-                                                                    robot_radius, search, with_owner=True)
         else:  # the same nearest point, searched in the shared tables without building the cloud
-            point, nearest_d2, static_d2 = perceived_nearest(robot, position, view_positions, present, scenario,
-                                                             robot_radius, search)
+            point, nearest_d2, static_d2, owner = _nearest_and_owner(robot, position, view_positions, present,
+                                                                     scenario, robot_radius, search, want_owner)
         nearest_barrier = barrier_lib.barrier_from_nearest(position, point, nearest_d2, delta, hessian)
         static_clearance = jnp.sqrt(static_d2)
     elif search == "direct":
@@ -177,10 +181,8 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
         if want_owner:
             owner = _slot_owner(d2, cloud, scenario, view_positions.shape[0])
     else:  # the same samples, from the shared tables, pruned around the nearest point (lpjax.fit_samples)
-        found = perceived_nearest(robot, position, view_positions, present, scenario, robot_radius, search,
-                                  with_owner=want_owner)
-        point, nearest_d2, static_d2 = found[:3]
-        owner = found[3] if want_owner else None
+        point, nearest_d2, static_d2, owner = _nearest_and_owner(robot, position, view_positions, present, scenario,
+                                                                 robot_radius, search, want_owner)
         other_positions, others = other_robots(robot, view_positions, present)
         minima = fit_lib.fit_minima(position, point, scenario.static_cloud.points, scenario.static_cloud.mask,
                                     scenario.robot_sphere_unit, other_positions, robot_radius, others,

@@ -39,7 +39,6 @@ outcome units per key unit.
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import dataclasses
 import difflib
@@ -363,18 +362,6 @@ def gradient_config(cfg):
     return dataclasses.replace(config, early_exit=False, record=False, nearest=nearest)
 
 
-@contextlib.contextmanager
-def _x64(on: bool):
-    import jax
-
-    before = bool(jax.config.jax_enable_x64)
-    jax.config.update("jax_enable_x64", on)
-    try:
-        yield
-    finally:
-        jax.config.update("jax_enable_x64", before)
-
-
 def _inputs(cfg):
     """(SimParams, the start jitter's std, :class:`Settings`) of a resolved config, in its sim.dtype."""
     import jax.numpy as jnp
@@ -406,8 +393,10 @@ def tangents(raw, keys: Sequence[str], dtype):
     import jax
     from omegaconf import OmegaConf
 
+    from lpjax.api import x64
+
     rows = []
-    with _x64(True):
+    with x64(True):
         for key in keys:
             value = float(OmegaConf.select(raw, key))
             step = HOST_STEP * max(abs(value), 1e-2)

@@ -12,6 +12,13 @@ def compose_config(*overrides: str):
     return cfg
 
 
+def simulation_inputs(*overrides: str):
+    """The composed config and what the simulator takes from it: (cfg, Scenario, SimConfig, SimParams)."""
+    cfg = compose_config(*overrides)
+    return (cfg, config_lib.scenario_from_config(cfg), config_lib.sim_config_from_config(cfg),
+            config_lib.sim_params_from_config(cfg))
+
+
 def robot_command(robot, state, view_positions, present, speed_factor, reference_time, stale_start, scenario, params,
                   config, velocity_command=None):
     """Thrust, moment and diagnostics of one robot's turn (:func:`lpjax.rollout.robot_command`: perceive,

@@ -18,7 +18,7 @@ import pytest
 from hypothesis import assume, example, given, settings
 from hypothesis import strategies as st
 
-from helpers import compose_config, robot_command
+from helpers import compose_config, robot_command, simulation_inputs
 from lpjax import config as config_lib
 from lpjax.barrier import barrier_value
 from lpjax.geometry import hat
@@ -33,10 +33,7 @@ REST_STEPS = 50
 
 @pytest.fixture(scope="module")
 def forest():
-    cfg = compose_config("scenario=forest", "sim.dtype=float64")
-    scenario = config_lib.scenario_from_config(cfg)
-    sim = config_lib.sim_config_from_config(cfg)
-    params = config_lib.sim_params_from_config(cfg)
+    cfg, scenario, sim, params = simulation_inputs("scenario=forest", "sim.dtype=float64")
     assert scenario.starts.dtype == jnp.float64 and sim.planar
 
     def control_step(state, goal):

@@ -27,7 +27,6 @@ from lpjax import liveness_hold
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
 from lpjax.liveness import (
     deadlock_flag,
-    liveness_angle,
     project_to_cone,
     project_to_liveness_set,
     speed_scale,
@@ -155,13 +154,11 @@ def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array 
     ``flagged``, ``yields`` and ``partner`` are the hard step's (the metrics count its activations).
     """
     flag, pair, roles, speed, new_speed = _flags_and_roles(states, moving, params, config)
-    relative_position = states.position[None, :, :] - states.position[:, None, :]  # [i, j] = p_j - p_i
-    relative_velocity = states.velocity[None, :, :] - states.velocity[:, None, :]
-    angle = jax.vmap(jax.vmap(lambda dp, dv: liveness_angle(dp, dv, params.liveness_epsilon, config.liveness_fold)))(
-        relative_position, relative_velocity)
-    weight = jax.nn.sigmoid((params.liveness_threshold - angle) / params.liveness_temperature)
+    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness_epsilon,
+                                           config.liveness_fold)
+    weight = jax.nn.sigmoid((params.liveness_threshold - geometry.angle) / params.liveness_temperature)
     if config.liveness_approaching_only:
-        weight = jnp.where(jnp.sum(relative_position * relative_velocity, axis=-1) < 0, weight, 0.0)
+        weight = jnp.where(geometry.approach < 0, weight, 0.0)
     weight = jnp.where(pair, weight, 0.0)
     if presence is not None:
         weight = weight * presence[:, None] * presence[None, :]
