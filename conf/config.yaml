@@ -74,6 +74,9 @@ cbf:
   softmin_kappa: 500.0   # [1/m^2] cbf.barrier=softmin: h within log(N)/kappa below the nearest-point h
   softmin_hessian: obstacle  # cbf.barrier=softmin: obstacle (without the between-obstacle term) | exact
   multi_count: 2         # cbf.barrier=multi: rows, one per nearest obstacle (2..4)
+  in_plane: false        # with fidelity.planar_clamp: the constraint's derivatives of h on z = 0 (true) | 3-D (false, the paper's)
+  sampling_margin: none  # cbf.barrier=multi: delta from the samples (none) | from the sampled spheres (cover)
+  multi_order: distance  # cbf.barrier=multi: the m nearest obstacles (distance) | the m most urgent of the m + 2 nearest (urgency)
   neighbor_motion: none  # none (the paper's: other robots fixed over the step) | velocity (their velocity in h')
 
 liveness:

@@ -89,6 +89,13 @@ NEIGHBOR_MOTIONS = ("none", "velocity")
 SOFTMIN_CURVATURES = ("obstacle", "exact")
 #: cbf.multi_count: rows of the multi barrier (the active-set QP enumerates 2^m active sets).
 MULTI_COUNTS = (2, 3, 4)
+#: cbf.multi_order: which obstacles get multi's m rows -- the m nearest (distance), or the m whose
+#: first-order condition h' + (alpha1 / 2) h is smallest among the nearest m + MULTI_EXTRA_SPHERES
+#: candidates (urgency: an obstacle approached fast enters the constraint before it is among the nearest).
+MULTI_ORDERS = ("distance", "urgency")
+#: cbf.sampling_margin: multi's rows keep delta from the samples (none) or from the sampled spheres
+#: (cover: lpjax.composite_barrier.cover_delta).
+SAMPLING_MARGINS = ("none", "cover")
 
 
 def barrier_analytic(
@@ -238,6 +245,55 @@ def rows_from_barriers(info: BarrierInfo, owner: Array, owners: int, valid: Arra
     )
 
 
+#: The plane z = 0 of fidelity.planar_clamp: P = diag(1, 1, 0).
+_IN_PLANE = np.array([1.0, 1.0, 0.0])
+
+
+def barrier_in_plane(barrier: BarrierInfo) -> BarrierInfo:
+    """The derivatives of h restricted to the plane z = 0 (``cbf.in_plane``): P grad h, P hess h P.
+
+    Why: the planar clamp resets z after every sub-step but keeps v_z, so a constraint whose gradient
+    has a z part (the nearest sample of a sphere grid lies off z = 0 unless the grid has an equator
+    ring) counts on a vertical escape the plant never makes. For z held at 0 these are the exact
+    derivatives of h(x, y, 0)."""
+    plane = jnp.asarray(_IN_PLANE, barrier.gradient.dtype)
+    return barrier._replace(gradient=barrier.gradient * plane, hessian=barrier.hessian * plane[:, None] * plane)
+
+
+def rows_in_plane(rows: BarrierRows) -> BarrierRows:
+    """:func:`barrier_in_plane` for every row and owner part of ``rows``."""
+    plane = jnp.asarray(_IN_PLANE, rows.gradient.dtype)
+    square = plane[:, None] * plane
+    return rows._replace(gradient=rows.gradient * plane, hessian=rows.hessian * square,
+                         owner_gradient=rows.owner_gradient * plane, owner_hessian=rows.owner_hessian * square,
+                         owner_moment=rows.owner_moment * square)
+
+
+def row_rates(rows: BarrierRows, velocity: Array, owner_velocities: Array | None) -> Array:
+    """h' (m,) [m^2/s] of each row: grad h . v with every point fixed (``owner_velocities`` None), else
+    sum_o G_o . (v - v_o), each point moving with its owner (see :func:`force_cbf_rows`)."""
+    if owner_velocities is None:
+        return rows.gradient @ velocity
+    return jnp.einsum("moi,oi->m", rows.owner_gradient, velocity[None, :] - owner_velocities)
+
+
+def most_urgent_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array | None, alpha1: Array,
+                     count: int) -> BarrierRows:
+    """The ``count`` rows (static) of smallest first-order condition psi = h' + (alpha1 / 2) h
+    (``cbf.multi_order=urgency``), most urgent first; invalid rows last.
+
+    Why this order: the force-level condition h'' + alpha1 h' + alpha0 h >= 0 keeps h >= 0 only from
+    states where psi_1 = h' + p h >= 0 (p a root of s^2 + alpha1 s + alpha0; alpha1 / 2 for the
+    paper's double root alpha1^2 = 4 alpha0). A row that enters the constraint with psi_1 < 0 -- an
+    obstacle approached fast that was not yet among the nearest -- can no longer be kept safe, which
+    is how the nearest-m choice loses a wall the robot is pushed towards. Ranking by psi lets such an
+    obstacle in while its psi is still positive, as long as fewer than ``count`` others are more urgent."""
+    psi = row_rates(rows, velocity, owner_velocities) + 0.5 * alpha1 * rows.value
+    psi = jnp.where(rows.valid, psi, jnp.inf)
+    order = jnp.argsort(psi)[:count]
+    return jax.tree.map(lambda x: x if x.ndim == 0 else x[order], rows)
+
+
 def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array | None, mass: Array, gravity: Array,
                    alpha0: Array, alpha1: Array) -> tuple[Array, Array]:
     """:func:`force_cbf_constraint` for each row: (A (m, 3), b (m,)) of A F + b >= 0.
@@ -266,12 +322,11 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
     by up to that drift, so the pair's joint condition holds only up to it.
     """
     grad = rows.gradient
+    lf_h = row_rates(rows, velocity, owner_velocities)
     if owner_velocities is None:
-        lf_h = grad @ velocity
         lf2_h = jnp.einsum("i,mij,j->m", velocity, rows.hessian, velocity)
     else:
         relative = velocity[None, :] - owner_velocities  # (O, 3)
-        lf_h = jnp.einsum("moi,oi->m", rows.owner_gradient, relative)
         curvature = jnp.einsum("oi,moij,oj->m", relative, rows.owner_hessian, relative)
         spread = jnp.einsum("oi,moij,oj->m", relative, rows.owner_moment, relative) - lf_h**2
         lf2_h = curvature - rows.kappa * spread

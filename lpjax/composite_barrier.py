@@ -338,8 +338,22 @@ def softmin_rows(robot: Array, query: Array, positions: Array, present: Array, s
     return rows, PruningBound(value_bound, gradient_bound, weight, points_dropped)
 
 
+def cover_delta(delta: Array, radius: Array, cover_cos: Array) -> Array:
+    """The safety distance [m] on a sphere's samples that keeps ``delta`` from the sphere itself
+    (``cbf.sampling_margin=cover``): delta_s^2 = delta^2 + 2 R (R + delta) (1 - c), for a sphere of
+    ``radius`` R sampled so that every direction is within angle acos(c) of a sample's (``cover_cos``
+    c, :func:`lpjax.cloud.unit_sphere_grid_cover_cos`).
+
+    Why it holds: at distance D >= R c from the centre the nearest sample is at most
+    sqrt(D^2 + R^2 - 2 D R c) away, which increases with D and equals delta_s at D = R + delta. A query
+    at a clearance D - R in [0, delta) therefore has a sample closer than delta_s (h < 0 with delta_s),
+    so a trajectory that starts at clearance >= delta and keeps h >= 0 never comes within delta of the
+    sphere. (With c = 1, a sample in every direction, delta_s = delta.)"""
+    return jnp.sqrt(delta**2 + 2.0 * radius * (radius + delta) * (1.0 - cover_cos))
+
+
 def multi_rows(robot: Array, query: Array, positions: Array, present: Array, scenario, delta: Array,
-               robot_radius: Array, count: int, hessian: str = "plane") -> BarrierRows:
+               robot_radius: Array, count: int, hessian: str = "plane", sampling_margin: str = "none") -> BarrierRows:
     """One nearest-point barrier row per obstacle for the ``count`` nearest distinct obstacles
     (static): each other robot's sphere and each static sphere; a static cloud without stored
     sphere centres counts as one obstacle. Row r: h_r = |q - p_r|^2 - delta^2 with p_r the obstacle's
@@ -348,7 +362,14 @@ def multi_rows(robot: Array, query: Array, positions: Array, present: Array, sce
 
     The obstacles' nearest points come from the ``count + MULTI_EXTRA_SPHERES`` spheres with the
     smallest distance bounds; an obstacle outside those has a bound beyond theirs, so it could only
-    replace the last rows when the sampled surfaces sit within their sampling gap of the bound."""
+    replace the last rows when the sampled surfaces sit within their sampling gap of the bound.
+
+    ``sampling_margin`` (static, ``cbf.sampling_margin``): ``"none"`` (delta on the samples) or
+    ``"cover"``: each sphere's row keeps :func:`cover_delta` from its samples, so that h >= 0 keeps
+    delta from the sphere between its samples too (the strict contact test measures the sphere); a
+    static cloud without sphere centres keeps delta."""
+    if sampling_margin not in barrier_lib.SAMPLING_MARGINS:
+        raise ValueError(f"cbf.sampling_margin: {sampling_margin!r} is not one of {barrier_lib.SAMPLING_MARGINS}")
     k = positions.shape[0]
     dtype = query.dtype
     unit = scenario.robot_sphere_unit
@@ -362,22 +383,27 @@ def multi_rows(robot: Array, query: Array, positions: Array, present: Array, sce
         point = jnp.where((chosen.static_index >= 0)[:, None], stored, point)
     valid = chosen.valid
     owner = chosen.owner
+    row_delta = jnp.broadcast_to(jnp.asarray(delta, dtype), valid.shape)
+    if sampling_margin == "cover":
+        row_delta = cover_delta(row_delta, chosen.radius, scenario.robot_sphere_cover_cos)
     if loose is not None:
         loose_d2 = barrier_lib.squared_distances(query, loose)
         index = jnp.argmin(loose_d2)
         point = jnp.concatenate([point, loose.points[index][None]])
         valid = jnp.concatenate([valid, jnp.any(loose.mask)[None]])
         owner = jnp.concatenate([owner, jnp.full((1,), k, jnp.int32)])
+        row_delta = jnp.concatenate([row_delta, jnp.asarray(delta, dtype)[None]])
     exact = sum_of_squares(query - point)
     exact = jnp.where(valid, exact, EMPTY_CLOUD_SQUARED_DISTANCE)
     total = exact.shape[0]
     order = jnp.argsort(exact)[:min(count, total)]
-    point, exact, valid, owner = point[order], exact[order], valid[order], owner[order]
+    point, exact, valid, owner, row_delta = point[order], exact[order], valid[order], owner[order], row_delta[order]
     if total < count:  # pad: fewer obstacles than rows
         pad = count - total
+        row_delta = jnp.concatenate([row_delta, jnp.full((pad,), delta, dtype)])
         point = jnp.concatenate([point, jnp.broadcast_to(query, (pad, 3))])
         exact = jnp.concatenate([exact, jnp.full((pad,), EMPTY_CLOUD_SQUARED_DISTANCE, dtype)])
         valid = jnp.concatenate([valid, jnp.zeros((pad,), bool)])
         owner = jnp.concatenate([owner, jnp.full((pad,), k, jnp.int32)])
-    info = jax.vmap(lambda p, d: barrier_lib.barrier_from_nearest(query, p, d, delta, hessian))(point, exact)
+    info = jax.vmap(lambda p, d, s: barrier_lib.barrier_from_nearest(query, p, d, s, hessian))(point, exact, row_delta)
     return barrier_lib.rows_from_barriers(info, owner, k + 1, valid)

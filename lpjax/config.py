@@ -99,6 +99,9 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         barrier=str(cfg.cbf.barrier),
         neighbor_motion=str(cfg.cbf.neighbor_motion),
         multi_count=int(cfg.cbf.multi_count),
+        multi_order=str(cfg.cbf.multi_order),
+        sampling_margin=str(cfg.cbf.sampling_margin),
+        in_plane=bool(cfg.cbf.in_plane),
         softmin_hessian=str(cfg.cbf.softmin_hessian),
         relax=bool(cfg.sensitivity.relax),
     )

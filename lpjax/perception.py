@@ -133,8 +133,8 @@ def _slot_owner(d2: Array, cloud: PointCloud, scenario: Scenario, num_robots: in
 def perceive(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
              delta: Array, robot_radius: Array, derivatives: str = "analytic", hessian: str = "plane",
              search: str = "matmul", barrier: str = "nearest", neighbor_motion: str = "none",
-             softmin_kappa: Array | None = None, multi_count: int = 2, softmin_hessian: str = "obstacle"
-             ) -> Perception:
+             softmin_kappa: Array | None = None, multi_count: int = 2, softmin_hessian: str = "obstacle",
+             multi_order: str = "distance", sampling_margin: str = "none") -> Perception:
     """Robot ``robot``'s :class:`Perception` at ``position`` (3,) [m], seeing the other robots at
     ``view_positions`` (k, 3) where ``present`` (k,).
 
@@ -149,7 +149,10 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
     ``softmin_kappa`` [1/m^2], Hessian per ``softmin_hessian``; each point's own Hessian is the exact
     2 I -- ``hessian`` is the nearest-point rows' choice, the soft-min carries its sliding itself) or
     ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
-    :func:`lpjax.composite_barrier.multi_rows`); softmin and multi need ``derivatives="analytic"``.
+    :func:`lpjax.composite_barrier.multi_rows`; with ``multi_order="urgency"`` the
+    ``multi_count + MULTI_EXTRA_SPHERES`` nearest, for the command to rank by urgency,
+    :func:`lpjax.barrier.most_urgent_rows`; ``sampling_margin`` its rows' delta,
+    :func:`lpjax.composite_barrier.cover_delta`); softmin and multi need ``derivatives="analytic"``.
     """
     if barrier not in BARRIERS:
         raise ValueError(f"cbf.barrier: {barrier!r} is not one of {BARRIERS}")
@@ -199,8 +202,9 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
         rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
                                              softmin_kappa, "point", curvature=softmin_hessian)
     elif barrier == "multi":
+        candidates = multi_count + (composite_lib.MULTI_EXTRA_SPHERES if multi_order == "urgency" else 0)
         rows = composite_lib.multi_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
-                                        multi_count, hessian)
+                                        candidates, hessian, sampling_margin)
     elif want_owner:
         rows = barrier_lib.rows_from_barriers(jax.tree.map(lambda x: x[None], nearest_barrier), owner[None], num_owners)
     else:

@@ -116,6 +116,7 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
                                config.hessian, config.nearest, barrier=config.barrier if reads else "nearest",
                                neighbor_motion=config.neighbor_motion if reads else "none",
                                softmin_kappa=params.softmin_kappa, multi_count=config.multi_count,
+                               multi_order=config.multi_order, sampling_margin=config.sampling_margin,
                                softmin_hessian=config.softmin_hessian)
     command = controller.command(view, seen, plan, carry, scenario, params, config, inputs)
     thrust, moment = force_tracking(view.state, command.force, params.tracking_gains, params.plant.inertia,

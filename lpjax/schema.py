@@ -23,7 +23,7 @@ from typing import Any, Callable, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from lpjax.barrier import BARRIERS, HESSIANS, MULTI_COUNTS, NEIGHBOR_MOTIONS, SOFTMIN_CURVATURES
+from lpjax.barrier import BARRIERS, HESSIANS, MULTI_COUNTS, MULTI_ORDERS, NEIGHBOR_MOTIONS, SAMPLING_MARGINS, SOFTMIN_CURVATURES
 from lpjax.liveness import threshold_from_zeta
 from lpjax.liveness_hold import HOLDS
 from lpjax.controllers import METHODS
@@ -283,6 +283,17 @@ class Cbf:
                                    "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
                            doc="rows of cbf.barrier=multi: the m nearest obstacles (static)")
+    multi_order: str = key("distance", choices=MULTI_ORDERS,
+                           doc="which obstacles get cbf.barrier=multi's rows (static): distance: the m nearest; "
+                               "urgency: the m of smallest h' + (alpha1/2) h among the m + 2 nearest (an obstacle "
+                               "approached fast enters before it is among the nearest)")
+    in_plane: bool = key(False, doc="with fidelity.planar_clamp (static): true: the constraint uses the derivatives "
+                                    "of h restricted to z = 0 (no vertical escape that the clamp undoes); false: "
+                                    "the 3-D ones (the paper's)")
+    sampling_margin: str = key("none", choices=SAMPLING_MARGINS,
+                               doc="cbf.barrier=multi (static): none: delta from the sampled points (the paper's); "
+                                   "cover: each sphere's row keeps delta from the sphere between its samples, "
+                                   "delta_s^2 = delta^2 + 2 R (R + delta) (1 - c) (lpjax.composite_barrier.cover_delta)")
     neighbor_motion: str = key("none", choices=NEIGHBOR_MOTIONS,
                                doc="none: the other robots' points fixed over the step (the paper's); velocity: "
                                    "they move at their robot's velocity, h' = 2 (q - p).(v_i - v_j) (static)")
@@ -642,6 +653,13 @@ def validate(cfg) -> None:
         raise ConfigError(error_line("cbf.barrier", cbf["barrier"],
                                      f"nearest with fidelity.derivatives={data['fidelity']['derivatives']} (the "
                                      "quadratic fit is the nearest-point barrier's; softmin and multi are analytic)"))
+    if cbf["in_plane"] and not data["fidelity"]["planar_clamp"]:
+        raise ConfigError(error_line("cbf.in_plane", True, "false with fidelity.planar_clamp=false (the plane is the "
+                                     "clamp's)"))
+    for name, default in (("multi_order", "distance"), ("sampling_margin", "none")):
+        if cbf[name] != default and cbf["barrier"] != "multi":
+            raise ConfigError(error_line(f"cbf.{name}", cbf[name],
+                                         f"{default} with cbf.barrier={cbf['barrier']} (a choice of cbf.barrier=multi's rows)"))
     liveness = data["liveness"]
     if liveness["hold"] != "none" and not (data["controller"]["liveness"] and method == "livepoint"):
         without = (f"controller.method={method}" if method != "livepoint" else "controller.liveness=false")

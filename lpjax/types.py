@@ -74,6 +74,9 @@ class SimConfig:
     barrier: str = "nearest"
     neighbor_motion: str = "none"
     multi_count: int = 2
+    multi_order: str = "distance"
+    sampling_margin: str = "none"
+    in_plane: bool = False
     softmin_hessian: str = "obstacle"
     relax: bool = False
 
@@ -104,6 +107,11 @@ class SimConfig:
                              f"{barrier_lib.SOFTMIN_CURVATURES}")
         if self.multi_count not in barrier_lib.MULTI_COUNTS:
             raise ValueError(f"cbf.multi_count: {self.multi_count!r} is not one of {barrier_lib.MULTI_COUNTS}")
+        if self.multi_order not in barrier_lib.MULTI_ORDERS:
+            raise ValueError(f"cbf.multi_order: {self.multi_order!r} is not one of {barrier_lib.MULTI_ORDERS}")
+        if self.sampling_margin not in barrier_lib.SAMPLING_MARGINS:
+            raise ValueError(f"cbf.sampling_margin: {self.sampling_margin!r} is not one of "
+                             f"{barrier_lib.SAMPLING_MARGINS}")
         if self.barrier != "nearest" and self.derivatives != "analytic":
             raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
                              "is the nearest-point barrier's)")

@@ -292,6 +292,91 @@ def test_multi_rows_pad_when_there_are_fewer_obstacles():
     assert np.all(np.asarray(offsets[1:]) > 0)
 
 
+@pytest.mark.parametrize("count", [2, 3])
+def test_urgent_rows_are_the_obstacles_of_smallest_first_order_condition(count):
+    """cbf.multi_order=urgency: of the count + MULTI_EXTRA_SPHERES nearest obstacles, the rows kept are
+    the ``count`` of smallest psi = h' + (alpha1 / 2) h, with h' the time derivative of the moving
+    cloud's per-obstacle barrier (numpy, central differences), most urgent first."""
+    rng = np.random.default_rng(11 + count)
+    radius, delta, alpha1, tau = 0.1, 0.1, 4.0, 1e-6
+    candidates = count + cb.MULTI_EXTRA_SPHERES
+
+    @jax.jit
+    def urgent(q, pos, v, owners, scenario):
+        rows = cb.multi_rows(0, q, pos, jnp.ones(pos.shape[0], bool), scenario, delta, radius, candidates, "plane")
+        return barrier_lib.most_urgent_rows(rows, v, owners, alpha1, count)
+
+    checked = 0
+    for _ in range(8):
+        scenario, positions = random_scene(rng, spheres=5, robots=3)
+        k = positions.shape[0]
+        for _ in range(5):
+            q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
+            pos = np.asarray(positions).copy()
+            pos[0] = q
+            v = rng.normal(size=3) * np.array([1, 1, 0])
+            vel = rng.normal(size=(k, 3)) * np.array([1, 1, 0])
+            vel[0] = v
+
+            def per_obstacle(t):
+                points, _, obstacle = cloud_by_owner(0, jnp.asarray(pos + t * vel), jnp.ones(k, bool), scenario, radius)
+                d2 = np.sum((points - (q + t * v)) ** 2, axis=1)
+                ids = np.unique(obstacle)
+                return ids, np.array([d2[obstacle == i].min() for i in ids]) - delta**2
+
+            ids, h = per_obstacle(0.0)
+            _, ahead = per_obstacle(tau)
+            _, behind = per_obstacle(-tau)
+            psi = (ahead - behind) / (2 * tau) + 0.5 * alpha1 * h
+            nearest = np.argsort(h)[:candidates]
+            chosen = nearest[np.argsort(psi[nearest])[:count]]
+            if len(nearest) > count and np.sort(psi[nearest])[count] - psi[chosen].max() < 1e-6:
+                continue  # a near tie in psi: either choice is right
+            owners = jnp.asarray(np.concatenate([vel, np.zeros((1, 3))]))
+            rows = urgent(jnp.asarray(q), jnp.asarray(pos), jnp.asarray(v), owners, scenario)
+            np.testing.assert_allclose(np.asarray(rows.value), h[chosen], rtol=1e-10, atol=1e-12)
+            checked += 1
+    assert checked >= 30
+
+
+@pytest.mark.parametrize("grid, radius", [(6, 0.25), (28, 0.25), (37, 0.1), (50, 0.4)])
+def test_cover_delta_keeps_delta_from_the_sphere_between_its_samples(grid, radius):
+    """cbf.sampling_margin=cover: every query at clearance in [0, delta) from the sphere (any direction,
+    the poles and the gaps between samples included) has a sample closer than cover_delta, so h < 0
+    there; without the margin some of them have h >= 0."""
+    from lpjax.cloud import unit_sphere_grid, unit_sphere_grid_cover_cos
+    rng = np.random.default_rng(grid)
+    delta = 0.1
+    samples = radius * unit_sphere_grid(grid)
+    safe = float(cb.cover_delta(jnp.asarray(delta), jnp.asarray(radius), jnp.asarray(unit_sphere_grid_cover_cos(grid))))
+    assert safe > delta
+    directions = rng.normal(size=(20000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    clearance = rng.uniform(0.0, delta, size=(20000, 1))
+    queries = (radius + clearance) * directions
+    nearest = np.sqrt(np.min(np.sum((queries[:, None, :] - samples[None]) ** 2, axis=-1), axis=1))
+    assert np.all(nearest < safe), (nearest.max(), safe)
+    # the delta on the samples alone lets some of these queries through (the margin is needed)
+    assert np.any(nearest > delta)
+
+
+def test_multi_rows_with_the_cover_margin_use_each_spheres_own_delta():
+    rng = np.random.default_rng(3)
+    radius, delta = 0.1, 0.1
+    scenario, positions = random_scene(rng, spheres=5, robots=3)
+    present = jnp.ones(positions.shape[0], bool)
+    for _ in range(10):
+        q = jnp.asarray(rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0]))
+        plain = cb.multi_rows(0, q, positions, present, scenario, delta, radius, 3, "plane")
+        cover = cb.multi_rows(0, q, positions, present, scenario, delta, radius, 3, "plane", "cover")
+        c = scenario.robot_sphere_cover_cos
+        owner = np.asarray(plain.owner_gradient).any(axis=2).argmax(axis=1)
+        sphere_radius = np.where(owner < positions.shape[0], radius, float(scenario.static_sphere_radius))
+        expected = np.asarray(plain.value) + delta**2 - np.asarray(cb.cover_delta(delta, sphere_radius, c)) ** 2
+        np.testing.assert_allclose(np.asarray(cover.value), expected, rtol=1e-12, atol=1e-14)
+        np.testing.assert_array_equal(np.asarray(cover.gradient), np.asarray(plain.gradient))
+
+
 # ----- the neighbours' motion in h' and h'' -----
 
 
@@ -561,13 +646,56 @@ def test_subsets_are_every_independent_candidate():
     assert len({tuple(r[m]) for r, m in zip(rows, mask)}) == 15
 
 
+@pytest.mark.parametrize("barrier", ["nearest", "multi"])
+def test_in_plane_constraint_leaves_the_vertical_force_nominal(barrier):
+    """cbf.in_plane=true: the rows' derivatives are h's on z = 0 -- its x, y gradient (against central
+    differences of h(x, y, 0) for the nearest point held) and no z part -- so the CBF-QP corrects the
+    nominal force in the plane only; without it the doorway's off-equator sphere grid (G = 37) makes
+    the QP push vertically, the escape the planar clamp undoes."""
+    from lpjax.controllers import livepoint
+    from lpjax.controllers.base import Plan, RobotView
+    from lpjax.plant import rest_state
+
+    _, scenario, sim, params = simulation_inputs("scenario=doorway", "sim.dtype=float64")
+    k = scenario.starts.shape[0]
+    forces = {}
+    for in_plane in (False, True):
+        config = dataclasses.replace(sim, barrier=barrier, multi_count=3, in_plane=in_plane)
+        position = jnp.array([0.1 + 0.5 * 0.5, 2.0 - 0.25 - 0.1 - 0.02, 0.0])  # 2 cm outside the gap's edge
+        state = rest_state(position)._replace(velocity=jnp.array([0.3, 0.8, 0.0]))
+        positions = jnp.stack([position, jnp.array([0.75, 0.0, 0.0])])
+        seen = perception.perceive(0, position, positions, jnp.ones(k, bool), scenario, params.delta,
+                                   params.robot_radius, hessian=config.hessian, barrier=barrier, multi_count=3)
+        data = livepoint.no_liveness(k, position.dtype)
+        view = RobotView(jnp.asarray(0), state, positions, jnp.zeros_like(positions), jnp.ones(k, bool),
+                         jnp.asarray(2.0), position)
+        command = livepoint.command(view, seen, Plan(data, jnp.asarray(False)), (), scenario, params, config)
+        nominal = livepoint.nominal_force_command(0, state, 1.0, jnp.asarray(2.0), position, scenario, params, config)
+        assert bool(command.constraint_active)
+        forces[in_plane] = (np.asarray(command.force), np.asarray(nominal))
+    (free, nominal_free), (plane, nominal_plane) = forces[False], forces[True]
+    assert abs(free[2] - nominal_free[2]) > 1e-3  # the 3-D constraint pushes vertically
+    assert abs(plane[2] - nominal_plane[2]) < 1e-12
+    # the in-plane gradient is the derivative of h(x, y, 0) (nearest point held)
+    q = jnp.array([0.2, 1.6, 0.0])
+    info = perception.perceive(0, q, positions, jnp.ones(k, bool), scenario, params.delta, params.robot_radius).barrier
+    flat = barrier_lib.barrier_in_plane(info)
+    point = np.asarray(info.nearest_point)
+    h = lambda x: float(np.sum((x - point) ** 2) - float(params.delta) ** 2)  # noqa: E731
+    eps = 1e-6
+    fd = [(h(np.asarray(q) + eps * e) - h(np.asarray(q) - eps * e)) / (2 * eps) for e in np.eye(3)[:2]]
+    np.testing.assert_allclose(np.asarray(flat.gradient), [*fd, 0.0], rtol=1e-7, atol=1e-9)
+    assert abs(float(info.gradient[2])) > 1e-3 and np.all(np.asarray(flat.hessian)[2] == 0)
+
+
 # ----- the configuration -----
 
 
 def test_config_keys_reach_the_simulator():
     cfg = compose_config("scenario=doorway", "cbf.barrier=multi", "cbf.multi_count=3", "cbf.neighbor_motion=velocity",
-                         "cbf.softmin_kappa=250", "cbf.softmin_hessian=exact")
+                         "cbf.softmin_kappa=250", "cbf.softmin_hessian=exact", "cbf.multi_order=urgency")
     sim = config_lib.sim_config_from_config(cfg)
+    assert sim.multi_order == "urgency"
     params = config_lib.sim_params_from_config(cfg)
     assert (sim.barrier, sim.multi_count, sim.neighbor_motion, sim.softmin_hessian) == ("multi", 3, "velocity", "exact")
     assert float(params.softmin_kappa) == 250.0
@@ -582,11 +710,23 @@ def test_config_keys_reach_the_simulator():
     ("cbf.softmin_kappa=0", r"^cbf.softmin_kappa=0: must be a finite number > 0$"),
     ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity\]"),
     ("cbf.softmin_hessian=plane", r"^cbf.softmin_hessian='plane': must be one of \[obstacle, exact\]"),
+    ("cbf.multi_order=nearest", r"^cbf.multi_order='nearest': must be one of \[distance, urgency\]"),
+    ("cbf.sampling_margin=exact", r"^cbf.sampling_margin='exact': must be one of \[none, cover\]"),
 ])
 def test_bad_values_are_one_line_errors(override, message):
     key, value = override.split("=")
     with pytest.raises(schema.ConfigError, match=message):
         schema.check_override(key, [int(value) if value.isdigit() else value])
+
+
+def test_row_choices_need_the_multi_barrier():
+    with pytest.raises(schema.ConfigError, match=r"^cbf.in_plane=true: must be false with fidelity.planar_clamp=false"):
+        compose_config("cbf.in_plane=true", "fidelity.planar_clamp=false")
+    for override in ("cbf.multi_order=urgency", "cbf.sampling_margin=cover"):
+        key, value = override.split("=")
+        with pytest.raises(schema.ConfigError, match=rf"^{key}='{value}': must be \w+ with cbf.barrier=nearest"):
+            compose_config(override)
+    compose_config("cbf.barrier=multi", "cbf.multi_order=urgency", "cbf.sampling_margin=cover")
 
 
 def test_composite_barriers_need_analytic_derivatives():

@@ -242,6 +242,9 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
     (:func:`lpjax.barrier.force_cbf_rows`). One row: the closed-form QP; several: the exact active-set QP
     (:mod:`lpjax.active_set_qp`), whose infeasible steps count in ``qp_infeasible_steps``."""
     plant = params.plant
+    if config.in_plane:  # the derivatives of h on the clamped plane z = 0
+        seen = seen._replace(barrier=barrier_lib.barrier_in_plane(seen.barrier),
+                             rows=None if seen.rows is None else barrier_lib.rows_in_plane(seen.rows))
     force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
                                           view.previous_position, scenario, params, config)
     if seen.rows is None:
@@ -252,7 +255,11 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
     owner_velocities = None
     if config.neighbor_motion == "velocity":  # the robots' velocities, then the static obstacles' (zero)
         owner_velocities = jnp.concatenate([view.velocities, jnp.zeros((1, 3), view.velocities.dtype)])
-    normals, offsets = barrier_lib.force_cbf_rows(seen.rows, view.state.velocity, owner_velocities, plant.mass,
+    rows = seen.rows
+    if config.barrier == "multi" and config.multi_order == "urgency":  # perception built m + extra candidates
+        rows = barrier_lib.most_urgent_rows(rows, view.state.velocity, owner_velocities, params.alpha1,
+                                            config.multi_count)
+    normals, offsets = barrier_lib.force_cbf_rows(rows, view.state.velocity, owner_velocities, plant.mass,
                                                   plant.gravity, params.alpha0, params.alpha1)
     if normals.shape[0] == 1:
         qp = solve_halfspace_qp(force_nominal, normals[0], offsets[0])
