@@ -81,9 +81,10 @@ HESSIANS = ("point", "plane")
 #: cbf.barrier: the nearest point's (the paper's), the composite soft-min over the cloud, one row per
 #: nearest obstacle (lpjax.composite_barrier).
 BARRIERS = ("nearest", "softmin", "multi")
-#: cbf.neighbor_motion: the other robots' points fixed over the step (the paper's), or moving at their
-#: velocity (:func:`force_cbf_rows`).
-NEIGHBOR_MOTIONS = ("none", "velocity")
+#: cbf.neighbor_motion: the other robots' points fixed over the step (the paper's), moving at their
+#: velocity, or moving at their velocity with each robot of a pair taking half of the pair's condition
+#: (reciprocal; :func:`force_cbf_rows`).
+NEIGHBOR_MOTIONS = ("none", "velocity", "reciprocal")
 #: cbf.softmin_hessian: the soft-min row's Hessian -- each obstacle's own soft-min curvature without the
 #: transfer of weight between obstacles (default), or the exact one (lpjax.composite_barrier.softmin_rows).
 SOFTMIN_CURVATURES = ("obstacle", "exact")
@@ -295,7 +296,7 @@ def most_urgent_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array
 
 
 def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array | None, mass: Array, gravity: Array,
-                   alpha0: Array, alpha1: Array) -> tuple[Array, Array]:
+                   alpha0: Array, alpha1: Array, reciprocal: bool = False) -> tuple[Array, Array]:
     """:func:`force_cbf_constraint` for each row: (A (m, 3), b (m,)) of A F + b >= 0.
 
     ``owner_velocities`` None (``cbf.neighbor_motion=none``): every point is treated as fixed, so
@@ -320,6 +321,15 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
     know is the other's acceleration over the step (taken as zero): when the drift
     h''|_{F=mg e3} + alpha1 h' + alpha0 h is positive both may still accelerate towards each other
     by up to that drift, so the pair's joint condition holds only up to it.
+
+    ``reciprocal`` (static, ``cbf.neighbor_motion=reciprocal``; rows of one owner each: nearest or
+    multi): a row of another robot's sphere keeps half of the pair's drift,
+    (grad h / m) . F - grad h . g e3 + (1/2) [u^T H u + alpha1 h' + alpha0 h] >= 0. For two robots that
+    both run it, the sum of their two rows (grad h_ji = -grad h_ij for the pair's nearest points) is
+    the pair's condition on the relative acceleration, grad h . (a_i - a_j) + u^T H u + alpha1 h' +
+    alpha0 h >= 0, so neither needs the other's acceleration, and neither brakes for the whole closing
+    speed (with ``velocity`` both do, twice what the pair needs, and push each other sideways into
+    the walls). Static rows keep the whole drift.
     """
     grad = rows.gradient
     lf_h = row_rates(rows, velocity, owner_velocities)
@@ -330,7 +340,10 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
         curvature = jnp.einsum("oi,moij,oj->m", relative, rows.owner_hessian, relative)
         spread = jnp.einsum("oi,moij,oj->m", relative, rows.owner_moment, relative) - lf_h**2
         lf2_h = curvature - rows.kappa * spread
-    lf2_h = lf2_h - gravity * grad[:, 2]
+    drift = lf2_h + alpha1 * lf_h + alpha0 * rows.value
+    if reciprocal:  # a row of another robot keeps half the pair's drift (the owners: robots, then static)
+        robot_row = jnp.any(rows.owner_gradient[:, :-1] != 0, axis=(1, 2))
+        drift = jnp.where(robot_row, 0.5 * drift, drift)
     normals = jnp.where(rows.valid[:, None], grad / mass, 0.0)
-    offsets = jnp.where(rows.valid, lf2_h + alpha1 * lf_h + alpha0 * rows.value, 1.0)
+    offsets = jnp.where(rows.valid, drift - gravity * grad[:, 2], 1.0)
     return normals, offsets

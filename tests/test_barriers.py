@@ -453,6 +453,33 @@ def test_neighbor_motion_rows_are_the_time_derivatives(kind):
     assert checked >= 30
 
 
+def test_reciprocal_rows_keep_half_the_pair_drift_of_robot_rows_only():
+    """cbf.neighbor_motion=reciprocal: a row of another robot's sphere keeps half of the drift
+    h''|_{a=0} + alpha1 h' + alpha0 h of ``velocity`` (whose parts are checked against time differences
+    above), gravity's term whole; a static sphere's row is velocity's; the normals are the same."""
+    rng = np.random.default_rng(5)
+    scenario, positions = random_scene(rng, spheres=4, robots=3, budget=800)
+    k = positions.shape[0]
+    mass, gravity, a0, a1 = 0.9, 9.81, 4.0, 4.0
+    seen_robot = seen_static = 0
+    for _ in range(30):
+        q = jnp.asarray(rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0]))
+        v = jnp.asarray(rng.normal(size=3) * np.array([1, 1, 0.2]))
+        owners = jnp.asarray(np.concatenate([rng.normal(size=(k, 3)), np.zeros((1, 3))]))
+        rows = cb.multi_rows(0, q, positions.at[0].set(q), jnp.ones(k, bool), scenario, 0.1, 0.1, 3, "plane")
+        n_v, b_v = barrier_lib.force_cbf_rows(rows, v, owners, mass, gravity, a0, a1)
+        n_r, b_r = barrier_lib.force_cbf_rows(rows, v, owners, mass, gravity, a0, a1, reciprocal=True)
+        np.testing.assert_array_equal(np.asarray(n_r), np.asarray(n_v))
+        weight = gravity * np.asarray(rows.gradient[:, 2])
+        owner = np.asarray(rows.owner_gradient).any(axis=2).argmax(axis=1)
+        robot = owner < k
+        expected = np.where(robot, 0.5 * (np.asarray(b_v) + weight) - weight, np.asarray(b_v))
+        np.testing.assert_allclose(np.asarray(b_r), expected, rtol=1e-12, atol=1e-12)
+        seen_robot += int(robot.sum())
+        seen_static += int((~robot).sum())
+    assert seen_robot > 10 and seen_static > 10
+
+
 def test_neighbor_motion_with_resting_neighbours_is_the_fixed_cloud_constraint():
     rng = np.random.default_rng(8)
     scenario, positions = random_scene(rng, spheres=4, robots=2)
@@ -708,7 +735,7 @@ def test_config_keys_reach_the_simulator():
     ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi\] \(did you mean softmin\?\)$"),
     ("cbf.multi_count=5", r"^cbf.multi_count=5: must be an integer in \[2, 4\]$"),
     ("cbf.softmin_kappa=0", r"^cbf.softmin_kappa=0: must be a finite number > 0$"),
-    ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity\]"),
+    ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity, reciprocal\]"),
     ("cbf.softmin_hessian=plane", r"^cbf.softmin_hessian='plane': must be one of \[obstacle, exact\]"),
     ("cbf.multi_order=nearest", r"^cbf.multi_order='nearest': must be one of \[distance, urgency\]"),
     ("cbf.sampling_margin=exact", r"^cbf.sampling_margin='exact': must be one of \[none, cover\]"),
@@ -722,6 +749,9 @@ def test_bad_values_are_one_line_errors(override, message):
 def test_row_choices_need_the_multi_barrier():
     with pytest.raises(schema.ConfigError, match=r"^cbf.in_plane=true: must be false with fidelity.planar_clamp=false"):
         compose_config("cbf.in_plane=true", "fidelity.planar_clamp=false")
+    with pytest.raises(schema.ConfigError, match=r"^cbf.neighbor_motion='reciprocal': must be none or velocity with "
+                                                 r"cbf.barrier=softmin"):
+        compose_config("cbf.barrier=softmin", "cbf.neighbor_motion=reciprocal")
     for override in ("cbf.multi_order=urgency", "cbf.sampling_margin=cover"):
         key, value = override.split("=")
         with pytest.raises(schema.ConfigError, match=rf"^{key}='{value}': must be \w+ with cbf.barrier=nearest"):

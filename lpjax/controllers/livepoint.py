@@ -253,14 +253,15 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
         qp = solve_halfspace_qp(force_nominal, normal, offset)
         return Command(qp.solution, qp.active, qp.feasible, carry)
     owner_velocities = None
-    if config.neighbor_motion == "velocity":  # the robots' velocities, then the static obstacles' (zero)
+    if config.neighbor_motion != "none":  # the robots' velocities, then the static obstacles' (zero)
         owner_velocities = jnp.concatenate([view.velocities, jnp.zeros((1, 3), view.velocities.dtype)])
     rows = seen.rows
     if config.barrier == "multi" and config.multi_order == "urgency":  # perception built m + extra candidates
         rows = barrier_lib.most_urgent_rows(rows, view.state.velocity, owner_velocities, params.alpha1,
                                             config.multi_count)
     normals, offsets = barrier_lib.force_cbf_rows(rows, view.state.velocity, owner_velocities, plant.mass,
-                                                  plant.gravity, params.alpha0, params.alpha1)
+                                                  plant.gravity, params.alpha0, params.alpha1,
+                                                  reciprocal=config.neighbor_motion == "reciprocal")
     if normals.shape[0] == 1:
         qp = solve_halfspace_qp(force_nominal, normals[0], offsets[0])
     else:
