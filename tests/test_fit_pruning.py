@@ -234,7 +234,10 @@ def test_grid_windows_hold_every_grid_point_of_the_cap():
         assert fits[small].mean() > 0.9 and inside[fits].sum() > fits.sum() > count // 10, (grid, fits[small].mean())
 
 
+@pytest.mark.slow
 def test_pruned_fit_samples_equal_the_full_evaluation():
+    """Slow (344 s of a cold suite on 2 busy cores): the same equality at rollout level is
+    test_reference_rollout_rows_equal_the_straightforward_fit, in the default suite."""
     check_samples(96, ["doorway"])
 
 

@@ -196,7 +196,7 @@ def test_rollout_rows_equal_direct_search_and_any_device_count():
 
 def test_bench_prints_a_table_and_json_and_fills_the_compile_cache(tmp_path):
     cache = tmp_path / "cache"
-    result = subprocess.run([sys.executable, "-m", "lpjax.bench", "forest", "doorway-reference", "--runs", "3",
+    result = subprocess.run([sys.executable, "-m", "lpjax.bench", "forest", "doorway", "--runs", "3",
                              "--chunk", "2", "--devices", "2", "sim.steps=5", "--compile-cache", str(cache)],
                             capture_output=True, text=True, env=ENV, timeout=600)
     assert result.returncode == 0, result.stderr
@@ -204,16 +204,13 @@ def test_bench_prints_a_table_and_json_and_fills_the_compile_cache(tmp_path):
     objects = [json.loads(line) for line in lines if line.startswith("{")]
     assert lines[-1].startswith("{") and all(isinstance(o, dict) for o in objects)
     row = objects[0]
-    if len(objects) == 2:  # the reference preset ran too
-        assert objects[1]["workload"] == "doorway-reference" and objects[1]["runs"] == 3
+    assert len(objects) == 2 and objects[1]["workload"] == "doorway" and objects[1]["runs"] == 3
     for key in ("workload", "runs", "steps", "wall_s", "compile_s", "runs_per_s", "robot_steps_per_s",
                 "peak_rss_mb", "device", "jax_version", "jaxlib_version", "num_devices", "chunk"):
         assert key in row, key
     assert row["workload"] == "forest" and row["runs"] == 3 and row["steps"] == 5 and row["devices"] == 2
     assert row["chunk"] == 2 and row["num_devices"] == 2 and sum(row["statuses"].values()) == 3
     assert lines[0].split()[0] == "workload" and "forest" in lines[1]
-    if "Could not find 'fidelity/reference'" in result.stderr:  # the preset is not on this branch yet
-        assert "skipping doorway-reference" in result.stderr
     assert any(cache.iterdir()), "the persistent compilation cache stayed empty"
 
 
