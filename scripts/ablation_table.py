@@ -60,7 +60,8 @@ def _point_labels(directory: pathlib.Path) -> dict[int, str]:
             node = point["config"]
             for part in key.split("."):
                 node = node.get(part, {}) if isinstance(node, dict) else {}
-            shown.append(f"{key}={node}")
+            if not isinstance(node, dict):  # a group (scenario, controller) is named by its own column
+                shown.append(f"{key}={node}")
         labels[index] = ", ".join(shown)
     return labels
 
