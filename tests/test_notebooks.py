@@ -1,0 +1,69 @@
+"""Every notebook (notebooks/*.py, jupytext percent format) executes top to bottom at its small size:
+converted by jupytext, its ``parameters`` cell overridden by papermill, run by nbclient in the
+``python3`` kernel that ipykernel provides (no kernelspec needs installing: jupyter_client finds
+ipykernel's own). The kernel imports this checkout's lpjax (PYTHONPATH) and writes its figures to a
+temporary folder; the test checks that each expected file is there and that no cell failed.
+
+The small sizes share one static configuration (intersection, fidelity=paper, 150 steps; the
+gradient notebooks float64), so with JAX's persistent compile cache the kernels compile each
+program once. Full-size runs: ``-m slow``.
+"""
+
+import os
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+NOTEBOOKS = ROOT / "notebooks"
+SMALL_STEPS = 150
+
+#: name -> (small-size parameters, files each run must write into OUT)
+SMALL = {
+    "liveness_sensitivity": (
+        {"RUNS": 1, "STEPS": SMALL_STEPS,
+         "CHANGES": {"scenario": "intersection", "fidelity": "paper", "liveness.thresh": "0.1,0.4",
+                     "liveness.zeta": "1.5,3"}},
+        ["rates_heatmap.png", "phase_success.png", "phase_time.png", "phase_dspeed.png", "on_curve_rates.png",
+         "findings.txt", "per_point.csv"]),
+}
+
+
+def execute(name: str, parameters: dict, out_dir: Path, timeout: int = 900) -> float:
+    """Run notebook ``name`` with ``parameters`` (OUT set to ``out_dir``); the executed .ipynb is
+    written beside the outputs. Returns the wall time [s]."""
+    import jupytext
+    import nbformat
+    import papermill
+
+    notebook = jupytext.read(NOTEBOOKS / f"{name}.py")
+    source = out_dir / f"{name}.source.ipynb"
+    nbformat.write(notebook, source)
+    env_before = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + ([env_before] if env_before else []))
+    started = time.perf_counter()
+    try:
+        papermill.execute_notebook(str(source), str(out_dir / f"{name}.ipynb"),
+                                   parameters={**parameters, "OUT": str(out_dir)}, kernel_name="python3",
+                                   cwd=str(ROOT), execution_timeout=timeout, progress_bar=False)
+    finally:
+        if env_before is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = env_before
+    return time.perf_counter() - started
+
+
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_notebook_runs_at_small_size(name, tmp_path):
+    parameters, files = SMALL[name]
+    seconds = execute(name, parameters, tmp_path)
+    missing = [f for f in files if not (tmp_path / f).is_file()]
+    assert not missing, f"{name} did not write {missing}"
+    print(f"{name}: {seconds:.0f} s", file=sys.stderr)
+
+
+def test_every_notebook_is_tested():
+    assert sorted(p.stem for p in NOTEBOOKS.glob("*.py")) == sorted(SMALL)
