@@ -107,6 +107,24 @@ def simulated(overrides: Sequence[str], keys: Sequence[str], runs: int, seed: in
     return values, jacobian
 
 
+def defaults(base: Sequence[str], keys: Sequence[str]) -> dict:
+    """Each key's value in the config ``base`` composes to (key -> float, key units)."""
+    from omegaconf import OmegaConf
+
+    from lpjax import sensitivity
+
+    setup = sensitivity._one_point(list(base), None, None)
+    return {k: float(OmegaConf.select(setup.cfg, k)) for k in keys}
+
+
+def point_overrides(values: Mapping[str, float]) -> list[str]:
+    """``key=value`` overrides of a parameter point, formatted as :func:`tune` passes them (a call with
+    the same keys set reuses tune's compiled program: JAX's persistent cache keys on the inputs' types)."""
+    from lpjax.api import override_value
+
+    return [f"{k}={override_value(float(v))}" for k, v in values.items()]
+
+
 @dataclasses.dataclass(frozen=True)
 class Tuning:
     """What :func:`tune` did: ``history`` (a row per evaluated iterate: ``step``, ``loss`` [s], ``time``
@@ -122,10 +140,7 @@ class Tuning:
 
     def overrides(self, which: str = "best") -> list[str]:
         """``key=value`` overrides of the best (or initial) values, for :func:`lpjax.run`."""
-        from lpjax.api import override_value
-
-        values = self.best if which == "best" else self.initial
-        return [f"{k}={override_value(float(v))}" for k, v in values.items()]
+        return point_overrides(self.best if which == "best" else self.initial)
 
 
 def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = None, *, initial: Mapping | None = None,
@@ -146,10 +161,7 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
     import time as clock
 
     import optax
-    from omegaconf import OmegaConf
 
-    from lpjax import sensitivity
-    from lpjax.api import override_value
     from lpjax.schema import ConfigError
 
     bounds = check_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
@@ -169,16 +181,15 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
         if any(o.split("=", 1)[0].lstrip("+~") == key for o in base):
             raise ConfigError(f"tuning: {key} is set in base; give its starting value as initial={{'{key}': ...}}")
     if initial is None:
-        setup = sensitivity._one_point(base, runs, seed)
-        initial = {k: float(OmegaConf.select(setup.cfg, k)) for k in keys}
+        initial = defaults(base, keys)
     else:
         unknown = [k for k in initial if k not in bounds]
         if unknown:
             raise ConfigError(f"tuning: initial value for {unknown[0]!r}, which is not tuned; tuned: {', '.join(keys)}")
         initial = {k: float(initial.get(k)) if k in initial else None for k in keys}
         if any(v is None for v in initial.values()):
-            setup = sensitivity._one_point(base, runs, seed)
-            initial = {k: float(OmegaConf.select(setup.cfg, k)) if v is None else v for k, v in initial.items()}
+            config_values = defaults(base, keys)
+            initial = {k: config_values[k] if v is None else v for k, v in initial.items()}
     for k, v in initial.items():
         low, high = bounds[k]
         if not low <= v <= high:
@@ -192,7 +203,7 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
     rows, started = [], clock.perf_counter()
     for step in range(iterations + 1):
         x = low + width * u
-        overrides = base + [f"{k}={override_value(float(v))}" for k, v in zip(keys, x)]
+        overrides = base + point_overrides(dict(zip(keys, x)))
         values, jacobian = evaluate(overrides, keys)
         loss, grad, parts = objective(values, jacobian, weight, robot_margin, obstacle_margin)
         row = {"step": step, "loss": loss, **parts, "robot_distance": float(values[:, 1].mean()),

@@ -28,6 +28,19 @@ SMALL = {
                      "liveness.zeta": "1.5,3"}},
         ["rates_heatmap.png", "phase_success.png", "phase_time.png", "phase_dspeed.png", "on_curve_rates.png",
          "findings.txt", "per_point.csv"]),
+    "safety_margin": (
+        {"RUNS": 1, "STEPS": SMALL_STEPS,
+         "CHANGES": {"scenario": "intersection", "cbf.delta": "0.08,0.12", "cbf.alpha0": "2,4", "cbf.alpha1": "2,4"}},
+        ["rates_delta.png", "rates_alpha_heatmap.png", "distances_time.png", "per_point.csv", "findings.txt"]),
+    "gradients": (
+        {"RUNS": 3, "STEPS": SMALL_STEPS, "ZETAS": [1.75, 2.0, 2.5], "SCENARIOS": ["intersection"]},
+        ["gradient_vs_quotient.csv", "gradient_vs_quotient.png", "along_zeta.png", "findings.txt"]),
+    "global_sensitivity": (
+        {"N": 2, "RUNS": 1, "STEPS": SMALL_STEPS, "SCENARIOS": ["intersection"], "NUM_RESAMPLES": 50},
+        ["sobol_indices.csv", "sobol_indices.png", "findings.txt"]),
+    "tuning": (
+        {"STEPS": SMALL_STEPS, "RUNS": 3, "ITERATIONS": 2, "MC_RUNS": 15},
+        ["history.csv", "descent.png", "fresh_seed_check.csv", "fresh_seed_check.png", "findings.txt"]),
 }
 
 
