@@ -171,6 +171,23 @@ for scenario in SCENARIOS:
         row = at[(at.outcome == "arrival_time_surrogate") & (at.key == key)].iloc[0]
         lines.append(f"    d arrival_time_surrogate/d {key} = {row.gradient:+.4g} ± {row.gradient_sem:.2g} "
                      f"s per {KEY_UNITS[key]}")
+# the pathwise derivative (the mean of each run's gradient) against the slope of the mean itself
+# between neighbouring ζ: they differ where runs' outcomes jump between the grid's ζ (a switch of the
+# nearest point or of who yields), which a pathwise derivative does not see
+for scenario in SCENARIOS:
+    for outcome in OUTCOMES:
+        sub = table[(table.scenario == scenario) & (table.outcome == outcome) & (table.key == "liveness.zeta")]
+        sub = sub.sort_values("zeta")
+        if len(sub) < 2:
+            continue
+        z, v, g, e = (sub[c].to_numpy() for c in ("zeta", "value", "gradient", "gradient_sem"))
+        secant = np.diff(v) / np.diff(z)
+        ends = (g[1:] + g[:-1]) / 2
+        spread = np.maximum(np.hypot(e[1:], e[:-1]) / 2, 1e-12)
+        far = int((np.abs(secant - ends) > 3 * spread).sum())
+        lines.append(f"{scenario} / d {outcome}/dζ: secant of the means vs the mean gradient at the interval's ends "
+                     + ", ".join(f"[{a:g},{b:g}]: {sc:+.3g} vs {en:+.3g}" for a, b, sc, en in zip(z[:-1], z[1:], secant, ends))
+                     + f" {UNITS[outcome]}; {far} of {len(secant)} intervals differ by more than 3 standard errors.")
 print("\n".join(lines))
 with open(os.path.join(OUT, "findings.txt"), "w") as handle:
     handle.write("\n".join(lines) + "\n")

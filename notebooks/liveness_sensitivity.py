@@ -119,6 +119,9 @@ def phase_figure(column, label, cmap, vmin=None, vmax=None):
         table = table.reindex(index=threshes, columns=zetas).to_numpy(float)
         image = ax.pcolormesh(edges(zetas), edges(threshes), np.ma.masked_invalid(table), cmap=cmap, vmin=vmin,
                               vmax=vmax)
+        if not np.isfinite(table).any():
+            ax.text(0.5, 0.5, "no value at any point\n(no successful run)", ha="center", va="center",
+                    transform=ax.transAxes, fontsize=9)
         theorem_curve(ax)
         ax.set_xlabel("ζ")
         ax.set_ylabel("ℓ_thresh [rad]")
@@ -149,7 +152,30 @@ base = [o for o in overrides if studies.key_of(o) not in ("scenario", "fidelity"
 on_curve = lpjax.run_points(base, curve, runs=int(grid.config[0]["mc"]["runs"]))
 curve_summary = on_curve.summary
 curve_summary.to_csv(os.path.join(OUT, "on_curve_summary.csv"), index=False)
-show(plots.rates_figure(on_curve, "liveness.zeta"), "on_curve_rates.png")
+# rates against ζ, a line per game and preset, Wilson 95 % bands (ℓ_thresh moves with ζ here, so
+# lpjax.plots.rates_figure would treat it as a second swept key)
+statuses = ["success", "collision", "deadlock"]
+fig = Figure(figsize=(4.3 * len(statuses) + 2.8, 3.8), layout="constrained")
+axes = fig.subplots(1, len(statuses), sharey=True)
+for c, (scenario, fidelity) in enumerate(combos):
+    frame = curve_summary[(curve_summary.scenario == scenario) & (curve_summary.fidelity == fidelity)]
+    frame = frame.sort_values("liveness.zeta")
+    for ax, status in zip(axes, statuses):
+        color = plots.ROBOT_COLORS[c % len(plots.ROBOT_COLORS)]
+        ax.plot(frame["liveness.zeta"], frame[f"{status}_pct"], "o-", color=color, ms=4,
+                label=f"{scenario}, fidelity={fidelity}")
+        ax.fill_between(frame["liveness.zeta"], frame[f"{status}_ci_low"], frame[f"{status}_ci_high"], color=color,
+                        alpha=0.2, lw=0)
+for ax, status in zip(axes, statuses):
+    ax.axvline(2.0, color="k", ls=":", lw=1)
+    ax.set_title(status, fontsize=10)
+    ax.set_xlabel("ζ (ℓ_thresh = π/4 − atan(1/ζ))")
+    ax.set_ylim(-3, 103)
+    ax.grid(True, lw=0.3, alpha=0.5)
+axes[0].set_ylabel("% of runs (Wilson 95 % band)")
+axes[-1].legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
+fig.suptitle(f"On Theorem 1's curve ({int(curve_summary.runs.iloc[0])} runs per point)", fontsize=11)
+show(fig, "on_curve_rates.png")
 
 # %% [markdown]
 # ## Where does success break?

@@ -58,14 +58,6 @@ def show(fig, name):
 
 
 # %% [markdown]
-# ## Rates against δ
-#
-# `lpjax.plots.rates_figure`: a line per combination of α0, α1 (and game), Wilson 95 % bands.
-
-# %%
-show(plots.rates_figure(grid, "cbf.delta"), "rates_delta.png")
-
-# %% [markdown]
 # ## Collisions over α0 × α1, one panel row per δ and game
 
 # %%
@@ -73,9 +65,9 @@ show(plots.heatmap_figure(grid, x_key="cbf.alpha0", y_key="cbf.alpha1", statuses
      "rates_alpha_heatmap.png")
 
 # %% [markdown]
-# ## Minimum distances and time
+# ## Collisions, minimum distances and time against δ
 #
-# Per point, over its runs: the smallest `min_robot_distance` and `min_obstacle_clearance` (the worst
+# Per point, over its runs: the collision rate [%], the smallest `min_robot_distance` and `min_obstacle_clearance` (the worst
 # run) and their means, and the slower robot's arrival time over the successful runs; against δ,
 # a line per (α0, α1), a column per game. Dotted: the contact distances (0.2 m between robot centres,
 # 0.1 m from a robot centre to an obstacle).
@@ -94,7 +86,9 @@ per_point = runs.groupby(keys).agg(
 per_point.to_csv(os.path.join(OUT, "per_point.csv"), index=False)
 scenarios = list(per_point.scenario.unique())
 gains = per_point[["cbf.alpha0", "cbf.alpha1"]].drop_duplicates().sort_values(["cbf.alpha0", "cbf.alpha1"])
-columns = [("worst_robot_distance", "worst min robot distance [m]", 0.2),
+per_point["collision_pct"] = 100.0 * per_point.collisions / per_point.runs
+columns = [("collision_pct", "collisions [% of runs]", None),
+           ("worst_robot_distance", "worst min robot distance [m]", 0.2),
            ("worst_obstacle_clearance", "worst min obstacle clearance [m]", 0.1),
            ("slower_arrival_time", "slower robot's arrival [s] (successes)", None)]
 fig = Figure(figsize=(4.2 * len(scenarios) + 2.5, 3.2 * len(columns)), layout="constrained")
@@ -109,12 +103,14 @@ for c, scenario in enumerate(scenarios):
             ax.plot(line["cbf.delta"], line[column], "o-", color=color, ms=3, lw=1, label=f"α0={a0:g}, α1={a1:g}")
         if contact is not None:
             ax.axhline(contact, color="k", ls=":", lw=1)
+        if frame[column].isna().all():
+            ax.text(0.5, 0.5, "no successful run", ha="center", va="center", transform=ax.transAxes)
         ax.set_xlabel("δ [m]")
         ax.set_ylabel(label)
         ax.set_title(scenario, fontsize=10)
         ax.grid(True, lw=0.3, alpha=0.5)
 axes[0, -1].legend(fontsize=6, ncol=2, loc="center left", bbox_to_anchor=(1.02, 0.5))
-fig.suptitle("Minimum distances (worst run per point) and time against δ", fontsize=11)
+fig.suptitle("Collisions, minimum distances (worst run per point) and time against δ", fontsize=11)
 show(fig, "distances_time.png")
 
 # %% [markdown]
@@ -130,6 +126,11 @@ for scenario in scenarios:
     free = frame[frame.collisions == 0]
     lines.append(f"{scenario}: {len(free)} of {len(frame)} points without a collision in {int(frame.runs.iloc[0])} runs"
                  f"; collisions per point {frame.collisions.min()}…{frame.collisions.max()}.")
+    fewest = frame.loc[frame.collisions.idxmin()]
+    lines.append(f"    fewest collisions: δ={fewest['cbf.delta']:g}, α0={fewest['cbf.alpha0']:g}, α1={fewest['cbf.alpha1']:g}: "
+                 f"{int(fewest.collisions)} of {int(fewest.runs)} runs, worst robot distance "
+                 f"{fewest.worst_robot_distance:.3f} m, worst obstacle clearance {fewest.worst_obstacle_clearance:.3f} m, "
+                 f"slower robot {fewest.slower_arrival_time:.2f} s over its successes.")
     if len(free) and free.slower_arrival_time.notna().any():
         best = free.loc[free.slower_arrival_time.idxmin()]
         lines.append(f"    fastest collision-free point: δ={best['cbf.delta']:g}, α0={best['cbf.alpha0']:g}, "

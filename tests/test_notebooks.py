@@ -31,7 +31,7 @@ SMALL = {
     "safety_margin": (
         {"RUNS": 1, "STEPS": SMALL_STEPS,
          "CHANGES": {"scenario": "intersection", "cbf.delta": "0.08,0.12", "cbf.alpha0": "2,4", "cbf.alpha1": "2,4"}},
-        ["rates_delta.png", "rates_alpha_heatmap.png", "distances_time.png", "per_point.csv", "findings.txt"]),
+        ["rates_alpha_heatmap.png", "distances_time.png", "per_point.csv", "findings.txt"]),
     "gradients": (
         {"RUNS": 3, "STEPS": SMALL_STEPS, "ZETAS": [1.75, 2.0, 2.5], "SCENARIOS": ["intersection"]},
         ["gradient_vs_quotient.csv", "gradient_vs_quotient.png", "along_zeta.png", "findings.txt"]),
