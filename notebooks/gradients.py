@@ -172,8 +172,9 @@ for scenario in SCENARIOS:
         lines.append(f"    d arrival_time_surrogate/d {key} = {row.gradient:+.4g} ± {row.gradient_sem:.2g} "
                      f"s per {KEY_UNITS[key]}")
 # the pathwise derivative (the mean of each run's gradient) against the slope of the mean itself
-# between neighbouring ζ: they differ where runs' outcomes jump between the grid's ζ (a switch of the
-# nearest point or of who yields), which a pathwise derivative does not see
+# between neighbouring ζ (the same runs at every ζ): the two can differ where a run's outcome jumps
+# between the grid's ζ values, as a pathwise derivative does not see a jump, or where the outcome
+# curves between them
 for scenario in SCENARIOS:
     for outcome in OUTCOMES:
         sub = table[(table.scenario == scenario) & (table.outcome == outcome) & (table.key == "liveness.zeta")]
@@ -187,7 +188,8 @@ for scenario in SCENARIOS:
         far = int((np.abs(secant - ends) > 3 * spread).sum())
         lines.append(f"{scenario} / d {outcome}/dζ: secant of the means vs the mean gradient at the interval's ends "
                      + ", ".join(f"[{a:g},{b:g}]: {sc:+.3g} vs {en:+.3g}" for a, b, sc, en in zip(z[:-1], z[1:], secant, ends))
-                     + f" {UNITS[outcome]}; {far} of {len(secant)} intervals differ by more than 3 standard errors.")
+                     + f" {UNITS[outcome]}; {far} of {len(secant)} intervals differ by more than 3 standard errors of the "
+                     "mean gradient (the secant's own scatter not counted).")
 print("\n".join(lines))
 with open(os.path.join(OUT, "findings.txt"), "w") as handle:
     handle.write("\n".join(lines) + "\n")
