@@ -199,7 +199,10 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
     u = (np.array([initial[k] for k in keys]) - low) / width
 
     optimizer = optax.adam(learning_rate)
-    state = optimizer.init(u)
+    # the optimizer's state is made after the first evaluation: that call sets JAX's runtime up as a
+    # sweep does (devices, compile cache: lpjax.runtime), which must come before JAX first runs, so
+    # that the compiled programs are the ones other processes cache
+    state = None
     rows, started = [], clock.perf_counter()
     for step in range(iterations + 1):
         x = low + width * u
@@ -216,6 +219,8 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
             break
         if not np.all(np.isfinite(grad)):
             raise FloatingPointError(f"tuning: non-finite gradient at step {step}: {dict(zip(keys, grad))}")
+        if state is None:
+            state = optimizer.init(u)
         updates, state = optimizer.update(grad * width, state, u)  # dL/du = dL/dx * width
         u = np.clip(np.asarray(optax.apply_updates(u, updates)), 0.0, 1.0)
     history = pd.DataFrame(rows)
