@@ -107,9 +107,10 @@ def test_errors_are_one_line():
 
 
 def test_a_short_loop_on_the_simulator_lowers_the_loss():
-    """Three Adam steps on the intersection (150 steps, 4 runs): the loss goes down and the iterates
-    stay in the box (one compile of the Jacobian program, about a minute on 2 cores when cold)."""
-    result = tuning.tune(["scenario=intersection", "sim.steps=150"], runs=3, iterations=3, learning_rate=0.05)
+    """Three Adam steps on the intersection (150 steps, 4 runs, float64): the loss goes down and the
+    iterates stay in the box (one compile of the Jacobian program, about 50 s on 2 cores)."""
+    result = tuning.tune(["scenario=intersection", "sim.dtype=float64", "sim.steps=150"], runs=3, iterations=3,
+                         learning_rate=0.05)
     history = result.history
     assert len(history) == 4 and np.isfinite(history["loss"]).all()
     assert history["loss"].min() < history["loss"].iloc[0]
