@@ -80,3 +80,13 @@ def test_notebook_runs_at_small_size(name, tmp_path):
 
 def test_every_notebook_is_tested():
     assert sorted(p.stem for p in NOTEBOOKS.glob("*.py")) == sorted(SMALL)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(SMALL))
+def test_notebook_runs_at_full_size(name, tmp_path):
+    """The parameter cell as committed (docs/notebooks.md: 1 to 12 minutes each on 2 CPU cores)."""
+    seconds = execute(name, {}, tmp_path, timeout=3600)
+    missing = [f for f in SMALL[name][1] if not (tmp_path / f).is_file()]
+    assert not missing, f"{name} did not write {missing}"
+    print(f"{name} (full size): {seconds:.0f} s", file=sys.stderr)
