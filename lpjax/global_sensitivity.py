@@ -1,6 +1,6 @@
 """Global (variance-based) sensitivity of a sweep's outcomes: Sobol indices by Saltelli sampling.
 
-The pieces, each a pure function (the notebook ``notebooks/global_sensitivity.py`` chains them):
+The pieces, each a pure function (the notebook ``analysis/global_sensitivity.py`` chains them):
 
 - :func:`check_bounds` -- a box of dynamic config keys, checked against the schema;
 - :func:`problem` -- the box as SALib's problem dict;

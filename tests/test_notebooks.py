@@ -1,4 +1,4 @@
-"""Every notebook (notebooks/*.py, jupytext percent format) executes top to bottom at its small size:
+"""Every notebook (analysis/*.py, jupytext percent format) executes top to bottom at its small size:
 converted by jupytext, its ``parameters`` cell overridden by papermill, run by nbclient in the
 ``python3`` kernel that ipykernel provides (no kernelspec needs installing: jupyter_client finds
 ipykernel's own). The kernel imports this checkout's lpjax (PYTHONPATH) and writes its figures to a
@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-NOTEBOOKS = ROOT / "notebooks"
+NOTEBOOKS = ROOT / "analysis"
 SMALL_STEPS = 150
 
 #: name -> (small-size parameters, files each run must write into OUT)
@@ -78,8 +78,20 @@ def test_notebook_runs_at_small_size(name, tmp_path):
     print(f"{name}: {seconds:.0f} s", file=sys.stderr)
 
 
-def test_every_notebook_is_tested():
-    assert sorted(p.stem for p in NOTEBOOKS.glob("*.py")) == sorted(SMALL)
+def is_notebook(path: Path) -> bool:
+    """A jupytext percent-format notebook (the scripts beside them, e.g. rates_vs_key.py, are not)."""
+    return "format_name: percent" in path.read_text().split("# ---", 2)[1] if path.read_text().startswith("# ---") else False
+
+
+def test_every_notebook_is_tested_and_paired_with_its_executed_ipynb():
+    import nbformat
+
+    notebooks = sorted(p.stem for p in NOTEBOOKS.glob("*.py") if is_notebook(p))
+    assert notebooks == sorted(SMALL)
+    for name in notebooks:  # the paired .ipynb is committed with its outputs (figures a reader sees)
+        executed = nbformat.read(NOTEBOOKS / f"{name}.ipynb", as_version=4)
+        assert executed.metadata["jupytext"]["formats"] == "ipynb,py:percent"
+        assert any(cell.get("outputs") for cell in executed.cells if cell.cell_type == "code"), name
 
 
 @pytest.mark.slow
