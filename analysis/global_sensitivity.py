@@ -32,14 +32,15 @@ NUM_RESAMPLES = 1000  # bootstrap resamples of the confidence intervals
 OUT = "outputs/global_sensitivity"
 
 # %%
+import functools
 import os
 
 import numpy as np
 import pandas as pd
-from IPython.display import Image, display
 from matplotlib.figure import Figure
 
 from lpjax import global_sensitivity as gs
+from lpjax import plots
 
 os.makedirs(OUT, exist_ok=True)
 print("box:", gs.DEFAULT_BOUNDS)
@@ -59,11 +60,7 @@ with pd.option_context("display.width", 160, "display.precision", 3):
     print(table.drop(columns="variance").to_string())
 
 
-def show(fig, name):
-    path = os.path.join(OUT, name)
-    fig.savefig(path, dpi=90)
-    display(Image(filename=path))
-    return path
+show = functools.partial(plots.save_and_show, directory=OUT)  # save a figure into OUT and display it
 
 
 # %% [markdown]

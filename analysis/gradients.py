@@ -29,16 +29,16 @@ SCENARIOS = ["intersection", "doorway"]
 OUT = "outputs/gradients"
 
 # %%
+import functools
 import os
 import time
 
 import matplotlib
 import numpy as np
 import pandas as pd
-from IPython.display import Image, display
 from matplotlib.figure import Figure
 
-from lpjax import sensitivity, tuning
+from lpjax import plots, sensitivity, tuning
 
 os.makedirs(OUT, exist_ok=True)
 OUTCOMES = list(tuning.OUTCOMES)  # the tuning notebook's outcomes and keys: one compiled program for both
@@ -47,11 +47,7 @@ UNITS = {"arrival_time_surrogate": "s", "soft_min_robot_distance": "m", "soft_mi
 KEY_UNITS = {"liveness.zeta": "1", "cbf.delta": "m", "cbf.alpha0": "1/s²", "cbf.alpha1": "1/s"}
 
 
-def show(fig, name):
-    path = os.path.join(OUT, name)
-    fig.savefig(path, dpi=90)
-    display(Image(filename=path))
-    return path
+show = functools.partial(plots.save_and_show, directory=OUT)  # save a figure into OUT and display it
 
 
 rows, per_run = [], {}

@@ -32,13 +32,13 @@ SUCCESS_LEVEL = 50.0  # [%] a point "works" when its success rate is at least th
 OUT = "outputs/liveness_sensitivity"
 
 # %%
+import functools
 import math
 import os
 import time
 
 import numpy as np
 import pandas as pd
-from IPython.display import Image, display
 from matplotlib.figure import Figure
 
 import lpjax
@@ -46,12 +46,7 @@ from lpjax import plots, studies
 from lpjax.liveness import threshold_from_zeta
 
 os.makedirs(OUT, exist_ok=True)
-changes = dict(CHANGES)
-if STEPS is not None:
-    changes["sim.steps"] = str(STEPS)
-if RUNS is not None:
-    changes["mc.runs"] = str(RUNS)
-overrides = studies.overrides("liveness_phase", changes)
+overrides = studies.overrides("liveness_phase", CHANGES, runs=RUNS, steps=STEPS)
 print("study:", " ".join(overrides))
 started = time.perf_counter()
 grid = lpjax.run(overrides)
@@ -65,11 +60,7 @@ print(f"{len(grid.runs)} runs at {len(grid.points)} points in {time.perf_counter
 # game and preset.
 
 # %%
-def show(fig, name):
-    path = os.path.join(OUT, name)
-    fig.savefig(path, dpi=90)
-    display(Image(filename=path))
-    return path
+show = functools.partial(plots.save_and_show, directory=OUT)  # save a figure into OUT and display it
 
 
 show(plots.heatmap_figure(grid, x_key="liveness.zeta", y_key="liveness.thresh"), "rates_heatmap.png")

@@ -27,35 +27,26 @@ STEPS = None  # control steps (None: the study's / the default)
 OUT = "outputs/safety_margin"
 
 # %%
+import functools
 import os
 import time
 
 import matplotlib
 import numpy as np
-from IPython.display import Image, display
 from matplotlib.figure import Figure
 
 import lpjax
 from lpjax import plots, studies
 
 os.makedirs(OUT, exist_ok=True)
-changes = dict(CHANGES)
-if STEPS is not None:
-    changes["sim.steps"] = str(STEPS)
-if RUNS is not None:
-    changes["mc.runs"] = str(RUNS)
-overrides = studies.overrides("cbf_margins", changes)
+overrides = studies.overrides("cbf_margins", CHANGES, runs=RUNS, steps=STEPS)
 print("study:", " ".join(overrides))
 started = time.perf_counter()
 grid = lpjax.run(overrides)
 print(f"{len(grid.runs)} runs at {len(grid.points)} points in {time.perf_counter() - started:.0f} s")
 
 
-def show(fig, name):
-    path = os.path.join(OUT, name)
-    fig.savefig(path, dpi=90)
-    display(Image(filename=path))
-    return path
+show = functools.partial(plots.save_and_show, directory=OUT)  # save a figure into OUT and display it
 
 
 # %% [markdown]

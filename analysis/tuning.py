@@ -38,15 +38,15 @@ FRESH_SEED = 1
 OUT = "outputs/tuning"
 
 # %%
+import functools
 import os
 
 import numpy as np
 import pandas as pd
-from IPython.display import Image, display
 from matplotlib.figure import Figure
 
 import lpjax
-from lpjax import tuning
+from lpjax import plots, tuning
 from lpjax.results import wilson_interval
 
 os.makedirs(OUT, exist_ok=True)
@@ -60,11 +60,7 @@ history.to_csv(os.path.join(OUT, "history.csv"), index=False)
 print(f"{len(history)} evaluations in {result.seconds:.0f} s; initial {result.initial}; best {result.best}")
 
 
-def show(fig, name):
-    path = os.path.join(OUT, name)
-    fig.savefig(path, dpi=90)
-    display(Image(filename=path))
-    return path
+show = functools.partial(plots.save_and_show, directory=OUT)  # save a figure into OUT and display it
 
 
 # %% [markdown]

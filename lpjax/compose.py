@@ -16,6 +16,11 @@ class GridPoint:
     values: dict[str, str]  # swept key -> value as written
 
 
+def override_key(override: str) -> str:
+    """The key (or group) an override sets: the text before its first ``=``, without ``+``/``~``."""
+    return override.split("=", 1)[0].lstrip("+~")
+
+
 def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
     """Split Hydra overrides into the fixed ones and the grid of swept values (Cartesian product)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser

@@ -26,7 +26,6 @@ overridden).
 
 from __future__ import annotations
 
-import math
 from typing import Mapping, Sequence
 
 import numpy as np
@@ -55,31 +54,17 @@ def check_bounds(bounds: Mapping[str, Sequence[float]]) -> dict[str, tuple[float
     """``bounds`` (key -> (low, high)) checked: each key a dynamic number key of the schema, low < high,
     both finite and allowed values of the key. Returns a plain dict of float pairs, in the given order.
     Raises :class:`~lpjax.schema.ConfigError` with one line naming the key, the value and what is allowed."""
-    from lpjax.schema import DYNAMIC_KEYS, KEYS, ConfigError, error_line, value_error
+    from lpjax.schema import DYNAMIC_KEYS, KEYS, check_box
 
-    if not isinstance(bounds, Mapping) or not bounds:
-        raise ConfigError(f"bounds: {bounds!r}; must be a non-empty mapping key -> (low, high)")
     allowed = sorted(k for k in DYNAMIC_KEYS if KEYS[k].kind == "float")
-    out = {}
-    for key, pair in bounds.items():
+
+    def refusal(key: str) -> str:
         if key not in KEYS:
-            raise ConfigError(f"bounds: {key!r} is not a config key; a box takes the dynamic number keys: "
-                              f"{', '.join(allowed)}")
-        if key not in allowed:
-            raise ConfigError(f"bounds: {key} is not a dynamic number key (it would compile a program per "
-                              f"sample or is not a number); a box takes: {', '.join(allowed)}")
-        try:
-            low, high = (float(v) for v in pair)
-        except (TypeError, ValueError):
-            raise ConfigError(f"bounds: {key}={pair!r}; must be a pair (low, high) of numbers") from None
-        if not (math.isfinite(low) and math.isfinite(high) and low < high):
-            raise ConfigError(f"bounds: {key}=({low:g}, {high:g}); must be finite with low < high")
-        for value in (low, high):
-            problem_text = value_error(KEYS[key], value)
-            if problem_text is not None:
-                raise ConfigError("bounds: " + error_line(key, value, problem_text))
-        out[key] = (low, high)
-    return out
+            return f"{key!r} is not a config key; a box takes the dynamic number keys: {', '.join(allowed)}"
+        return (f"{key} is not a dynamic number key (it would compile a program per sample or is not a number); "
+                f"a box takes: {', '.join(allowed)}")
+
+    return check_box(bounds, allowed, "bounds", refusal)
 
 
 def problem(bounds: Mapping[str, Sequence[float]]) -> dict:

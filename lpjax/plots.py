@@ -60,6 +60,19 @@ class PlotError(ValueError):
     """A source that cannot give the figure asked for (one line for the user)."""
 
 
+def save_and_show(fig, name: str, directory: str, dpi: int = 90) -> str:
+    """Save ``fig`` as ``directory/name`` and, in a notebook (IPython importable), display the file;
+    returns the path. The notebooks in analysis/ bind ``directory`` to their output folder."""
+    path = os.path.join(directory, name)
+    fig.savefig(path, dpi=dpi)
+    try:
+        from IPython.display import Image, display
+    except ImportError:  # a script: the file is the figure
+        return path
+    display(Image(filename=path))
+    return path
+
+
 # ---------------------------------------------------------------------------------------------
 # records on disk
 

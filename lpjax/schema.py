@@ -568,6 +568,33 @@ def unknown_key_line(key_name: str, value, shown: str | None = None) -> str:
     return text
 
 
+def check_box(bounds, allowed, label: str, refusal: Callable[[str], str]) -> dict:
+    """A box of key values (key -> (low, high)) checked for a study over ``allowed`` keys: a non-empty
+    mapping, each key in ``allowed`` (else ``refusal(key)``, the one-line reason), low < high, both
+    finite and allowed values of the key. Returns a plain dict of float pairs, in the given order.
+    Raises :class:`ConfigError` with one line, ``label: ...``, naming the key, the value and what is allowed."""
+    from collections.abc import Mapping
+
+    if not isinstance(bounds, Mapping) or not bounds:
+        raise ConfigError(f"bounds: {bounds!r}; must be a non-empty mapping key -> (low, high)")
+    out = {}
+    for key, pair in bounds.items():
+        if key not in allowed:
+            raise ConfigError(f"{label}: {refusal(key)}")
+        try:
+            low, high = (float(v) for v in pair)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{label}: {key}={pair!r}; must be a pair (low, high) of numbers") from None
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ConfigError(f"{label}: {key}=({low:g}, {high:g}); must be finite with low < high")
+        for value in (low, high):
+            problem = value_error(KEYS[key], value)
+            if problem is not None:
+                raise ConfigError(f"{label}: " + error_line(key, value, problem))
+        out[key] = (low, high)
+    return out
+
+
 def check_override(key_name: str, values: list, group_options: dict[str, list[str]] | None = None) -> None:
     """Check one command-line override (every element of a sweep) before anything is composed.
 

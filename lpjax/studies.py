@@ -12,6 +12,8 @@ import os
 from pathlib import Path
 from typing import Mapping
 
+from lpjax.compose import override_key
+
 
 def sweeps_dir(start: str | os.PathLike | None = None) -> Path:
     """The repository's ``sweeps/`` folder: ``$LPJAX_SWEEPS`` if set, else the first ``sweeps/``
@@ -38,17 +40,21 @@ def read(name: str, folder: str | os.PathLike | None = None) -> list[str]:
     return [line for line in lines if line and not line.startswith("#")]
 
 
-def key_of(override: str) -> str:
-    """The key (or group) an override sets: the text before its first ``=``, without ``+``/``~``."""
-    return override.split("=", 1)[0].lstrip("+~")
+#: The key (or group) an override sets (the override grammar's, :func:`lpjax.compose.override_key`).
+key_of = override_key
 
 
-def overrides(name: str, changes: Mapping[str, str] | None = None, folder: str | os.PathLike | None = None) -> list[str]:
+def overrides(name: str, changes: Mapping[str, str] | None = None, folder: str | os.PathLike | None = None, *,
+              runs: int | None = None, steps: int | None = None) -> list[str]:
     """Study ``name``'s overrides with ``changes`` applied: key -> value text (the override grammar:
     ``"0.1,0.4"``, ``"intersection"``) replaces the line of that key, or is appended when no line
-    sets it; a value of None drops the key's line."""
+    sets it; a value of None drops the key's line. ``runs`` and ``steps`` (None: the study's) are
+    the changes ``mc.runs`` and ``sim.steps``."""
     lines = read(name, folder)
     changes = dict(changes or {})
+    for key, value in (("sim.steps", steps), ("mc.runs", runs)):
+        if value is not None:
+            changes[key] = str(value)
     out = []
     for line in lines:
         key = key_of(line)

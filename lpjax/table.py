@@ -25,6 +25,7 @@ from importlib import resources
 import numpy as np
 import pandas as pd
 
+from lpjax.compose import override_key
 from lpjax.paper_table import METHOD_NAMES, PAPER_RUNS, paper_row
 from lpjax.results import atomic_write, wilson_interval
 
@@ -42,7 +43,7 @@ def available_controllers() -> list[str]:
 
 def table_overrides(argv: list[str]) -> list[str]:
     """The user's overrides with the table's defaults for the keys they leave out."""
-    keys = {a.split("=", 1)[0].lstrip("+~") for a in argv if "=" in a}
+    keys = {override_key(a) for a in argv if "=" in a}
     defaults = {
         "scenario": "scenario=" + ",".join(DEFAULT_SCENARIOS),
         "controller": "controller=" + ",".join(available_controllers()),

@@ -34,6 +34,8 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from lpjax.compose import override_key
+
 #: The keys tuned by default and their box (key -> (low, high), key units).
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "liveness.zeta": (1.0, 6.0),  # [1]
@@ -50,29 +52,16 @@ def check_bounds(bounds: Mapping[str, Sequence[float]]) -> dict[str, tuple[float
     """The box (key -> (low, high)) checked: each key one :func:`lpjax.sensitivity.gradient` can
     differentiate (a dynamic number key), low < high, both allowed values of the key. Raises
     :class:`~lpjax.schema.ConfigError` with one line naming the key, the value and what is allowed."""
-    from lpjax.schema import KEYS, ConfigError, error_line, value_error
+    from lpjax.schema import KEYS, check_box
     from lpjax.sensitivity import differentiable_keys
 
-    if not isinstance(bounds, Mapping) or not bounds:
-        raise ConfigError(f"bounds: {bounds!r}; must be a non-empty mapping key -> (low, high)")
     allowed = [k for k in differentiable_keys() if KEYS[k].kind == "float" and k != "mc.init_noise"]
-    out = {}
-    for key, pair in bounds.items():
-        if key not in allowed:
-            what = "not a config key" if key not in KEYS else "not a tunable key (a dynamic number key of the controller)"
-            raise ConfigError(f"tuning: {key!r} is {what}; tunable: {', '.join(allowed)}")
-        try:
-            low, high = (float(v) for v in pair)
-        except (TypeError, ValueError):
-            raise ConfigError(f"tuning: {key}={pair!r}; its bounds must be a pair (low, high) of numbers") from None
-        if not (math.isfinite(low) and math.isfinite(high) and low < high):
-            raise ConfigError(f"tuning: {key} bounds ({low:g}, {high:g}); must be finite with low < high")
-        for value in (low, high):
-            problem_text = value_error(KEYS[key], value)
-            if problem_text is not None:
-                raise ConfigError("tuning: bound " + error_line(key, value, problem_text))
-        out[key] = (low, high)
-    return out
+
+    def refusal(key: str) -> str:
+        what = "not a config key" if key not in KEYS else "not a tunable key (a dynamic number key of the controller)"
+        return f"{key!r} is {what}; tunable: {', '.join(allowed)}"
+
+    return check_box(bounds, allowed, "tuning", refusal)
 
 
 def objective(values: np.ndarray, jacobian: np.ndarray, weight: float, robot_margin: float,
@@ -178,7 +167,7 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
             raise ConfigError(f"tuning: {name}={value!r}; must be a finite number >= 0")
     base = list(base)
     for key in keys:
-        if any(o.split("=", 1)[0].lstrip("+~") == key for o in base):
+        if any(override_key(o) == key for o in base):
             raise ConfigError(f"tuning: {key} is set in base; give its starting value as initial={{'{key}': ...}}")
     if initial is None:
         initial = defaults(base, keys)

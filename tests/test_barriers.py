@@ -109,6 +109,18 @@ def random_scene(rng, spheres=6, robots=3, budget=1500, dtype=jnp.float64):
     return scenario, positions
 
 
+def moving_robot_zero(rng, positions):
+    """Robot 0 put at a random planar query point q with a random planar velocity v, every other robot
+    given a random planar velocity: (q (3,), positions (k, 3), v (3,), velocities (k, 3)), numpy."""
+    q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
+    pos = np.asarray(positions).copy()
+    pos[0] = q
+    v = rng.normal(size=3) * np.array([1, 1, 0])
+    vel = rng.normal(size=(positions.shape[0], 3)) * np.array([1, 1, 0])
+    vel[0] = v
+    return q, pos, v, vel
+
+
 def cloud_by_owner(robot, positions, present, scenario, radius):
     """The built cloud's valid points, each one's owner (robot index, k for static) and obstacle id."""
     cloud = perception.perceived_cloud(robot, positions, present, scenario, radius)
@@ -311,12 +323,7 @@ def test_urgent_rows_are_the_obstacles_of_smallest_first_order_condition(count):
         scenario, positions = random_scene(rng, spheres=5, robots=3)
         k = positions.shape[0]
         for _ in range(5):
-            q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
-            pos = np.asarray(positions).copy()
-            pos[0] = q
-            v = rng.normal(size=3) * np.array([1, 1, 0])
-            vel = rng.normal(size=(k, 3)) * np.array([1, 1, 0])
-            vel[0] = v
+            q, pos, v, vel = moving_robot_zero(rng, positions)
 
             def per_obstacle(t):
                 points, _, obstacle = cloud_by_owner(0, jnp.asarray(pos + t * vel), jnp.ones(k, bool), scenario, radius)
@@ -419,13 +426,7 @@ def test_neighbor_motion_rows_are_the_time_derivatives(kind):
         return rows, a0, b0, b1
 
     for _ in range(40):
-        q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
-        # the robot sits at robot 0's position
-        pos = np.asarray(positions).copy()
-        pos[0] = q
-        v = rng.normal(size=3) * np.array([1, 1, 0])
-        vel = rng.normal(size=(k, 3)) * np.array([1, 1, 0])
-        vel[0] = v
+        q, pos, v, vel = moving_robot_zero(rng, positions)  # the robot sits at robot 0's position
         present = jnp.ones(k, bool)
         owners = jnp.asarray(np.concatenate([vel, np.zeros((1, 3))]))
         force = mass * gravity * np.array([0.0, 0.0, 1.0])  # zero acceleration of the robot itself
