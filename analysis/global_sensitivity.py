@@ -16,10 +16,10 @@
 #
 # First- and total-order Sobol indices (with bootstrap 95 % confidence half-widths) of the success
 # probability, the slower robot's arrival time [s] (a robot that did not arrive counted at the time
-# limit) and the mean minimum robot distance [m], over the box `lpjax.global_sensitivity.DEFAULT_BOUNDS`
+# limit) and the mean minimum robot distance [m], over the box `lpjax.studies.global_sensitivity.DEFAULT_BOUNDS`
 # of (ℓ_thresh, ζ, δ, α0, α1, start noise). The design is SALib's Saltelli sampling (scrambled Sobol'
 # sequence, N (D + 2) samples); every sample is one point of dynamic keys, so `lpjax.run_points` runs a
-# game's whole design as one compiled program. The analysis is `lpjax.global_sensitivity`; this
+# game's whole design as one compiled program. The analysis is `lpjax.studies.global_sensitivity`; this
 # notebook only calls it and draws the table.
 
 # %% tags=["parameters"]
@@ -39,8 +39,8 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from lpjax import global_sensitivity as gs
-from lpjax import plots
+from lpjax.studies import global_sensitivity as gs
+from lpjax.figures import plots
 
 os.makedirs(OUT, exist_ok=True)
 print("box:", gs.DEFAULT_BOUNDS)

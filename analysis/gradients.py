@@ -38,7 +38,9 @@ import numpy as np
 import pandas as pd
 from matplotlib.figure import Figure
 
-from lpjax import plots, sensitivity, tuning
+from lpjax.figures import plots
+from lpjax.studies import sensitivity
+from lpjax.studies import tuning
 
 os.makedirs(OUT, exist_ok=True)
 OUTCOMES = list(tuning.OUTCOMES)  # the tuning notebook's outcomes and keys: one compiled program for both

@@ -42,8 +42,9 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 import lpjax
-from lpjax import plots, studies
-from lpjax.liveness import threshold_from_zeta
+from lpjax.figures import plots
+from lpjax.studies import named as studies
+from lpjax.liveness.pairwise import threshold_from_zeta
 
 os.makedirs(OUT, exist_ok=True)
 overrides = studies.overrides("liveness_phase", CHANGES, runs=RUNS, steps=STEPS)
@@ -56,7 +57,7 @@ print(f"{len(grid.runs)} runs at {len(grid.points)} points in {time.perf_counter
 # %% [markdown]
 # ## Rates over the grid
 #
-# `lpjax.plots.heatmap_figure`: each cell a rate with its Wilson 95 % interval; a row of panels per
+# `lpjax.figures.plots.heatmap_figure`: each cell a rate with its Wilson 95 % interval; a row of panels per
 # game and preset.
 
 # %%
@@ -145,7 +146,7 @@ on_curve = lpjax.run_points(base, curve, runs=int(grid.config[0]["mc"]["runs"]))
 curve_summary = on_curve.summary
 curve_summary.to_csv(os.path.join(OUT, "on_curve_summary.csv"), index=False)
 # rates against ζ, a line per game and preset, Wilson 95 % bands (ℓ_thresh moves with ζ here, so
-# lpjax.plots.rates_figure would treat it as a second swept key)
+# lpjax.figures.plots.rates_figure would treat it as a second swept key)
 statuses = ["success", "collision", "deadlock"]
 fig = Figure(figsize=(4.3 * len(statuses) + 2.8, 3.8), layout="constrained")
 axes = fig.subplots(1, len(statuses), sharey=True)

@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import pandas as pd
 
-from lpjax.results import wilson_interval
+from lpjax.sweep.results import wilson_interval
 
 
 def main(output_dir: str, key: str) -> str:

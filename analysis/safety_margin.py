@@ -36,7 +36,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 import lpjax
-from lpjax import plots, studies
+from lpjax.figures import plots
+from lpjax.studies import named as studies
 
 os.makedirs(OUT, exist_ok=True)
 overrides = studies.overrides("cbf_margins", CHANGES, runs=RUNS, steps=STEPS)

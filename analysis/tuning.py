@@ -14,8 +14,8 @@
 # %% [markdown]
 # # Tuning ζ, δ, α0, α1 by gradient descent
 #
-# `lpjax.tuning.tune`: Adam (optax) over (ζ, δ [m], α0 [1/s²], α1 [1/s]) in their box
-# (`lpjax.tuning.DEFAULT_BOUNDS`), minimising the mean over a batch of perturbed runs of the slower
+# `lpjax.studies.tuning.tune`: Adam (optax) over (ζ, δ [m], α0 [1/s²], α1 [1/s]) in their box
+# (`lpjax.studies.tuning.DEFAULT_BOUNDS`), minimising the mean over a batch of perturbed runs of the slower
 # robot's `arrival_time_surrogate` [s] plus `WEIGHT` × the squared shortfall of
 # `soft_min_robot_distance` below `ROBOT_MARGIN` and of `soft_min_obstacle_clearance` below
 # `OBSTACLE_MARGIN` [m]; the gradient by reverse mode through the rollout (`lpjax.sensitivity`,
@@ -46,8 +46,9 @@ import pandas as pd
 from matplotlib.figure import Figure
 
 import lpjax
-from lpjax import plots, tuning
-from lpjax.results import wilson_interval
+from lpjax.figures import plots
+from lpjax.studies import tuning
+from lpjax.sweep.results import wilson_interval
 
 os.makedirs(OUT, exist_ok=True)
 base = [f"scenario={SCENARIO}", "sim.dtype=float64", f"sim.steps={STEPS}"]

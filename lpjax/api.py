@@ -9,10 +9,10 @@ both returning :class:`Results`: the per-run rows (``runs.parquet``'s frame), th
 their resolved configs.
 
 Both go through the sweep's own functions (:func:`lpjax.sweep.execute`): the overrides are composed
-and validated by :mod:`lpjax.compose` and :mod:`lpjax.schema` exactly as on the command line (a bad
-value raises :class:`~lpjax.schema.ConfigError` whose message is the line the command prints after
+and validated by :mod:`lpjax.config.compose` and :mod:`lpjax.config.schema` exactly as on the command line (a bad
+value raises :class:`~lpjax.config.schema.ConfigError` whose message is the line the command prints after
 ``lpjax.sweep: error:``), grid points are grouped by static signature (each group one compiled
-program, :func:`lpjax.sweep.plan_groups`), runs are seeded, chunked and padded the same way, and
+program, :func:`lpjax.sweep.execute.plan_groups`), runs are seeded, chunked and padded the same way, and
 the rows are those the command writes, bit for bit. Nothing is written to disk unless ``out_dir``
 is given; then the command's files are written there (and a rerun resumes, as the command does).
 
@@ -20,7 +20,7 @@ Precision is the command's: JAX's ``jax_enable_x64`` is off while a float32 swee
 ``sim.dtype=float64`` (as ``python -m lpjax.sweep`` starts), whatever this process had set; it is
 restored afterwards. As the command does, the first call also sets JAX's device count (when JAX has
 not started yet) and its persistent compile cache (``mc.devices``, ``mc.compile_cache``,
-:mod:`lpjax.runtime`).
+:mod:`lpjax.engine.runtime`).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from lpjax.results import Records, Results  # noqa: F401 (the API's types, re-exported)
+from lpjax.sweep.results import Records, Results  # noqa: F401 (the API's types, re-exported)
 
 #: Keys a column of :func:`run_points`' ``points`` may not be, and why.
 NOT_PER_POINT = {
@@ -79,7 +79,7 @@ def _set_keys(overrides: list[str]) -> set[str]:
 def _argument_overrides(overrides: list[str], runs, seed, record) -> list[str]:
     """``runs``, ``seed`` and ``record`` as the overrides mc.runs=, mc.seed=, record= (validated with
     the others, with the same messages); each may be given once, as an argument or an override."""
-    from lpjax.schema import ConfigError
+    from lpjax.config.schema import ConfigError
 
     given = _set_keys(overrides)
     extra = []
@@ -118,7 +118,7 @@ def cli_precision():
 
 
 def _execute(points, out_dir, progress: bool, command: str) -> Results:
-    from lpjax import sweep
+    from lpjax.sweep import execute as sweep
 
     with cli_precision():
         result = sweep.execute(points, output_dir=None if out_dir is None else str(out_dir), quiet=not progress,
@@ -127,7 +127,7 @@ def _execute(points, out_dir, progress: bool, command: str) -> Results:
 
 
 def _results(result: dict) -> Results:
-    from lpjax.sweep import make_results
+    from lpjax.sweep.execute import make_results
 
     return make_results(result["runs"], result["summary"], result["records"], result["configs"], result["grid_keys"],
                         result["meta"], result["output_dir"])
@@ -148,10 +148,10 @@ def run(overrides: Sequence[str], runs: int | None = None, seed: int | None = No
     (runs.parquet, summary.csv, config.yaml, meta.json, trajectories.npz/png; a rerun resumes);
     None: nothing is written. ``progress``: show the command's progress bar (on stderr).
 
-    Raises :class:`~lpjax.schema.ConfigError` (or its subclass :class:`~lpjax.store.StoreError`)
+    Raises :class:`~lpjax.config.schema.ConfigError` (or its subclass :class:`~lpjax.sweep.store.StoreError`)
     with the command's one-line message on a bad value, before anything compiles.
     """
-    from lpjax.compose import expand_overrides
+    from lpjax.config.compose import expand_overrides
 
     overrides = _check_list("overrides", overrides)
     expand_overrides(overrides)  # the grammar's errors first, as on the command line
@@ -169,19 +169,19 @@ def run_points(base: Sequence[str], points: pd.DataFrame, runs: int, seed: int |
     group such as ``scenario``), each row one point (any set of rows, not only a grid; row i is grid
     point i of the results, its values as written by :func:`override_value` after ``base``, so a
     column overrides a key base sets). Points that differ only in dynamic keys
-    (:data:`lpjax.schema.DYNAMIC_KEYS`) share one static signature and run through one compiled
+    (:data:`lpjax.config.schema.DYNAMIC_KEYS`) share one static signature and run through one compiled
     program; a column of a static key (``scenario``, ``sim.steps``, ...) is allowed: each distinct
     combination of its values is a static group compiled once, as in a sweep. ``runs``, ``seed``,
     ``record``, ``out_dir``, ``progress``: as :func:`run` (``runs=N``: N + 1 runs per point, run 0
     the nominal; the same seed gives every point the same runs' seeds). ``base`` holds no sweep
     (its values belong in ``points``).
 
-    Raises :class:`~lpjax.schema.ConfigError`: a bad value with the command's message, or a column
+    Raises :class:`~lpjax.config.schema.ConfigError`: a bad value with the command's message, or a column
     that cannot vary per point (:data:`NOT_PER_POINT`), a duplicated column, two equal rows, an
     empty frame.
     """
-    from lpjax.compose import GridPoint, expand_overrides
-    from lpjax.schema import ConfigError
+    from lpjax.config.compose import GridPoint, expand_overrides
+    from lpjax.config.schema import ConfigError
 
     base = _check_list("base", base)
     if not isinstance(points, pd.DataFrame):

@@ -19,7 +19,7 @@ import sys
 
 import pandas as pd
 
-from lpjax.results import wilson_interval
+from lpjax.sweep.results import wilson_interval
 
 def variant_rows(directory: pathlib.Path, name: str) -> list[dict]:
     runs = pd.read_parquet(directory / "runs.parquet")

@@ -41,10 +41,13 @@ def main() -> None:
     args = parser.parse_args()
     overrides = (circle(args.circle) if args.circle else ["scenario=crowd"]) + list(args.overrides)
 
-    from lpjax import batching, liveness_set, rollout, sweep
-    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.engine import batching
+    from lpjax.liveness import robot_set as liveness_set
+    from lpjax.sim import rollout
+    from lpjax.sweep import execute as sweep
+    from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.controllers import livepoint
-    from lpjax.scenario import initial_positions, run_seed
+    from lpjax.scenarios.scene import initial_positions, run_seed
 
     (cfg, _), = sweep.compose_points([sweep.GridPoint(overrides, {})])
     scenario = scenario_from_config(cfg)

@@ -25,11 +25,16 @@ def main() -> None:
     parser.add_argument("overrides", nargs="*")
     args = parser.parse_args()
 
-    from lpjax import barrier, batching, controllers, perception, rollout, sweep
+    from lpjax import controllers
+    from lpjax.barriers import point_cloud as barrier
+    from lpjax.engine import batching
+    from lpjax.sensing import perception
+    from lpjax.sim import rollout
+    from lpjax.sweep import execute as sweep
     from lpjax.controllers.base import RobotView, StepView
-    from lpjax.config import scenario_from_config, sim_config_from_config, sim_params_from_config
-    from lpjax.plant import advance
-    from lpjax.scenario import initial_positions, run_seed
+    from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
+    from lpjax.dynamics.plant import advance
+    from lpjax.scenarios.scene import initial_positions, run_seed
 
     (cfg, _), = sweep.compose_points([sweep.GridPoint(list(args.overrides), {})])
     scenario = scenario_from_config(cfg)

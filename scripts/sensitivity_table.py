@@ -37,7 +37,7 @@ def timed(call, repeat: int = 2):
 
 
 def table(overrides, runs: int) -> str:
-    from lpjax import sensitivity
+    from lpjax.studies import sensitivity
 
     jacobian = sensitivity.jacobian(overrides, None, KEYS, runs=runs)
     quotient = sensitivity.finite_difference(overrides, None, KEYS, runs=runs)
@@ -60,7 +60,7 @@ def table(overrides, runs: int) -> str:
 
 def cost(overrides, runs: int) -> str:
     import lpjax
-    from lpjax import sensitivity
+    from lpjax.studies import sensitivity
 
     forward, forward_s = timed(lambda: sensitivity.outcomes(overrides, runs=runs).attrs["seconds"])
     setup = sensitivity._one_point(overrides, runs, None)
@@ -86,7 +86,7 @@ def cost(overrides, runs: int) -> str:
 
 
 def memory(overrides, runs: int, steps: int) -> str:
-    from lpjax import sensitivity
+    from lpjax.studies import sensitivity
 
     lines = ["| steps | jax.checkpoint | temporary MiB |", "|---|---|---|"]
     try:

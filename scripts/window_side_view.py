@@ -13,7 +13,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from lpjax.plots import load_run  # noqa: E402
+from lpjax.figures.plots import load_run  # noqa: E402
 
 
 def main(run_dir: str, out: str) -> None:

@@ -2,7 +2,7 @@
 
 from hydra import compose, initialize_config_module
 
-from lpjax import config as config_lib
+from lpjax.sim import from_config as config_lib
 
 
 def compose_config(*overrides: str):
@@ -21,13 +21,13 @@ def simulation_inputs(*overrides: str):
 
 def robot_command(robot, state, view_positions, present, speed_factor, reference_time, stale_start, scenario, params,
                   config, velocity_command=None):
-    """Thrust, moment and diagnostics of one robot's turn (:func:`lpjax.rollout.robot_command`: perceive,
+    """Thrust, moment and diagnostics of one robot's turn (:func:`lpjax.sim.rollout.robot_command`: perceive,
     command, track) with the joint plan the step would hand it: LivePoint's liveness ``speed_factor``
     on its reference speed, or ORCA's ``velocity_command`` (2,) for it. ``reference_time`` [s]: the
     shared clock at its turn; ``stale_start`` (3,): its position one step earlier."""
     import jax.numpy as jnp
 
-    from lpjax import rollout
+    from lpjax.sim import rollout
     from lpjax.controllers import livepoint
     from lpjax.controllers.base import Plan, RobotView
 

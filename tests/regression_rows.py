@@ -1,7 +1,7 @@
 """Per-run rows of every controller x doorway/intersection x both fidelity presets, 16 runs each
 (``mc.runs=15``: 15 perturbed + the nominal, one chunk of 16 on one device), through the sweep as a
 user runs it. (16: the compiled batch is the same before and after each device's share was padded
-to a multiple of ``lpjax.batching.LANES``; batches of 8 and 16 runs can round differently.)
+to a multiple of ``lpjax.engine.batching.LANES``; batches of 8 and 16 runs can round differently.)
 
 ``python tests/regression_rows.py OUT.parquet [CASE ...]`` writes one table with a ``case`` column
 (``controller/scenario/fidelity``). tests/test_regression.py compares the current code's rows with
@@ -23,7 +23,7 @@ CASES = [f"{c}/{s}/{f}" for c in CONTROLLERS for s in SCENARIOS for f in FIDELIT
 
 
 def case_rows(case: str, output_dir: str):
-    from lpjax import sweep
+    from lpjax.sweep import execute as sweep
 
     controller, scenario, fidelity = case.split("/")
     overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=15",

@@ -71,7 +71,7 @@ def find_cycle(graph):
 
 def test_no_import_cycle():
     graph = import_graph()
-    assert len(graph) > 20 and "lpjax.rollout" in graph["lpjax.batching"]
+    assert len(graph) > 20 and "lpjax.sim.rollout" in graph["lpjax.engine.batching"]
     cycle = find_cycle(graph)
     assert cycle is None, " -> ".join(cycle)
 

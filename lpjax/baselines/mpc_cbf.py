@@ -35,7 +35,7 @@ Solution method: sequential QP in lockstep. ``MPCConfig.sqp_iterations`` (static
 DCBF constraint function is linearised about the predicted trajectory of the current inputs
 (first: the warm start, e.g. the previous control step's solution shifted, or zero input),
 and the condensed convex QP in (u_0..u_{N-1}, s_0..s_{N-1}) -- 3N variables, dense -- is
-solved by :func:`lpjax.dense_qp.solve_qp` (Mehrotra interior point, ``qp_iterations``).
+solved by :func:`lpjax.solvers.interior_point.solve_qp` (Mehrotra interior point, ``qp_iterations``).
 The full QP step is taken (no line search), the step size of the last iteration is reported.
 A fixed point of the iteration is a KKT point of the nonconvex problem above.
 
@@ -55,8 +55,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from lpjax import dense_qp
-from lpjax.plant import QuadState
+from lpjax.solvers import interior_point as dense_qp
+from lpjax.dynamics.plant import QuadState
 
 # per-solve status, worst first wins: FAILED > CBF_RELAXED > MAX_ITERATIONS > OK
 OK = 0
@@ -199,7 +199,7 @@ def make_disc_obstacles(centers, radii, num_slots: int | None = None, dtype=jnp.
 class MPCSolution(NamedTuple):
     """One MPC solve. inputs (N, 2) [m/s^2]; states (N + 1, 4): the predicted (p, v) under them;
     slacks (N,) [m^2]; status () int (see STATUS_NAMES); qp_status () int
-    (:data:`lpjax.dense_qp.STATUS_NAMES`, of the last QP); qp_iterations () int (of the last
+    (:data:`lpjax.solvers.interior_point.STATUS_NAMES`, of the last QP); qp_iterations () int (of the last
     QP); sqp_step () [m/s^2]: max |change of the inputs| in the last SQP iteration; cost ():
     the objective (with the slack penalty) at the solution; min_barrier (): the smallest h_j
     at the measured state [m^2] (negative: inside an inflated obstacle)."""
@@ -534,7 +534,7 @@ def mpc_force_command(
     gravity: Array,
     control_dt: Array,
 ) -> tuple[Array, Array, MPCSolution]:
-    """One robot's desired force (3,) [N] for :func:`lpjax.tracking.force_tracking`.
+    """One robot's desired force (3,) [N] for :func:`lpjax.dynamics.tracking.force_tracking`.
 
     Solves the MPC at the robot's (x, y) position and velocity, applies u_0 in the plane z = 0:
     F = m (u_0, 0) + m g e3. Returns (force, next warm start (N, 2): this solution shifted by

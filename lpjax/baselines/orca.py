@@ -92,7 +92,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array, lax
 
-from lpjax.nominal import NominalGains, nominal_force
+from lpjax.dynamics.nominal import NominalGains, nominal_force
 
 EPSILON = 1e-5
 """RVO2's ``RVO_EPSILON``: parallel-line and obstacle-classification tolerance."""
@@ -977,7 +977,7 @@ def preferred_velocity(position: Array, goal: Array, preferred_speed, taper_dist
     """Preferred velocity (2,) [m/s] toward ``goal`` (planar x, y of (2,) or (3,) inputs).
 
     Speed min(preferred_speed * min(1, d / taper_distance), d / time_step) with d the distance
-    to the goal: the project's goal-velocity reference (``lpjax.nominal.goal_velocity_reference``,
+    to the goal: the project's goal-velocity reference (``lpjax.dynamics.nominal.goal_velocity_reference``,
     the same one LivePoint's nominal controller tracks), never overshooting the goal within one
     ORCA step (the RVO2 examples' cap). ``taper_distance`` <= 0 disables the taper.
     """
@@ -1047,10 +1047,10 @@ def velocity_tracking_force(
     """Desired force (3,) [N] that tracks a planar velocity command with the project's nominal law.
 
     F = Kd (v_cmd - v) + m g e3 with v_cmd = (v_x, v_y, 0) from the (2,) command: exactly
-    :func:`lpjax.nominal.nominal_force` with the reference position at the robot (no position
+    :func:`lpjax.dynamics.nominal.nominal_force` with the reference position at the robot (no position
     term) and no feed-forward acceleration -- the same velocity tracking LivePoint's nominal
     controller does (Kd the LQR gain, 1.685 N s/m for m = 0.92, i.e. a 1/(Kd/m) = 0.55 s time
-    constant). Fly it with ``lpjax.tracking.force_tracking``.
+    constant). Fly it with ``lpjax.dynamics.tracking.force_tracking``.
     """
     velocity = jnp.asarray(velocity)
     command = jnp.concatenate([jnp.asarray(velocity_command, velocity.dtype), jnp.zeros((1,), velocity.dtype)])

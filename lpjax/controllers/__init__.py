@@ -3,8 +3,8 @@ registry that maps ``controller.method`` to them.
 
 Adding a method: a module here that defines ``CONTROLLER``, its name in :data:`MODULES`, and a YAML
 file in ``conf/controller/`` that sets ``controller.method`` (new configuration keys, if any, go in
-:mod:`lpjax.schema`, the one table of keys; the dynamic ones reach the method through
-:class:`lpjax.types.SimParams`).
+:mod:`lpjax.config.schema`, the one table of keys; the dynamic ones reach the method through
+:class:`lpjax.sim.types.SimParams`).
 """
 
 from __future__ import annotations

@@ -10,17 +10,17 @@ A method is a :class:`Controller`: a frozen bundle of pure functions, registered
    reads it as ``step.carry`` and returns the next one as ``Plan.carry`` (LivePoint's held
    liveness pairs with ``liveness.hold``; ``()`` by default, and then nothing is carried);
 2. then, for each robot at its turn (the configured order), builds its :class:`RobotView` and its
-   :class:`lpjax.perception.Perception` and calls
+   :class:`lpjax.sensing.perception.Perception` and calls
    ``command(view, seen, plan, carry, scenario, params, config, inputs) -> Command``: the force
    (3,) [N] the robot should produce, whether a constraint shaped it, and the robot's next
    controller carry (the MPC's warm start; ``()`` for stateless methods);
-3. tracks the force (:func:`lpjax.tracking.force_tracking`) and integrates the plant, applying
+3. tracks the force (:func:`lpjax.dynamics.tracking.force_tracking`) and integrates the plant, applying
    ``substep_filter`` after every sub-step where a method asks for one (the released code's
    velocity-state liveness perturbation).
 
 Host-side hooks run before anything is traced: ``scenario_setup(cfg, scenario)`` adds the method's
 own view of the scenario (ORCA's polygons, the MPC's discs), ``host_inputs(cfg, scenario)`` returns
-a per-chunk function that computes :class:`lpjax.types.RunInputs` (MPNet's plans), and
+a per-chunk function that computes :class:`lpjax.sim.types.RunInputs` (MPNet's plans), and
 ``prepare(positions, scenario, params, config, inputs, rollout)`` fills a run's inputs inside the
 program (the Single baseline's replayed trajectory, from the same run under LoL).
 
@@ -36,7 +36,7 @@ from typing import Any, Callable, NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from lpjax.plant import QuadState
+from lpjax.dynamics.plant import QuadState
 
 
 class StepView(NamedTuple):
@@ -47,7 +47,7 @@ class StepView(NamedTuple):
     not); running () bool; step () int: the control step index; carry: the joint stage's carry
     from the previous step (``Controller.joint_init`` at the first; ``()`` if the method keeps none);
     presence (k,) in (0, 1]: with ``SimConfig.relax`` how far each robot has faded after its arrival
-    (:func:`lpjax.relax.presence`), else None.
+    (:func:`lpjax.sim.relax.presence`), else None.
     """
 
     states: QuadState

@@ -5,15 +5,15 @@ tested for a deadlock-prone approach (the liveness measure below ``liveness.thre
 pair's joint speed is projected on the liveness set, and each robot's reference speed is scaled by
 the factor that takes it there (``fidelity.perturbation=speed_reference``) or, in the released
 code's way, its velocity is rescaled after every plant sub-step (``velocity_state``,
-:func:`substep_filter`). With ``liveness.hold`` (:mod:`lpjax.liveness_hold`) a flagged pair goes
+:func:`substep_filter`). With ``liveness.hold`` (:mod:`lpjax.liveness.hold`) a flagged pair goes
 on acting, with the same yielder, until a release rule holds; the held pairs are the joint
 stage's carry (:func:`joint_init`). With ``liveness.rule=set`` the flagged pairs' joint speed is
-projected at once on the k-robot liveness set's cone of one ordering (:mod:`lpjax.liveness_set`,
+projected at once on the k-robot liveness set's cone of one ordering (:mod:`lpjax.liveness.robot_set`,
 :func:`set_liveness_decision`) instead of pair by pair.
 
 Each robot at its turn (:func:`command`): the nominal force of an LQR tracking the configured
 reference (``fidelity.reference_trajectory``), then the closed-form QP min |F - F_nom|^2 subject to
-the second-order CBF constraint of the perceived barrier (:func:`lpjax.barrier.force_cbf_constraint`).
+the second-order CBF constraint of the perceived barrier (:func:`lpjax.barriers.point_cloud.force_cbf_constraint`).
 """
 
 from __future__ import annotations
@@ -24,23 +24,20 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from lpjax import barrier as barrier_lib
-from lpjax import liveness_hold, liveness_set
+from lpjax.barriers import point_cloud as barrier_lib
+from lpjax.liveness import hold as liveness_hold
+from lpjax.liveness import robot_set as liveness_set
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
-from lpjax.liveness import (
-    deadlock_flag,
-    project_to_cone,
-    project_to_liveness_set,
-    speed_scale,
-    velocity_state_perturbation,
+from lpjax.liveness.pairwise import (
+    deadlock_flag, project_to_cone, project_to_liveness_set, speed_scale, velocity_state_perturbation,
 )
-from lpjax.nominal import goal_velocity_reference, nominal_force, rebuilt_cosine_reference
-from lpjax.perception import Perception
-from lpjax.plant import QuadState
-from lpjax.active_set_qp import solve_active_set_qp
-from lpjax.qp import solve_halfspace_qp
-from lpjax.scenario import Scenario
-from lpjax.types import SimConfig, SimParams
+from lpjax.dynamics.nominal import goal_velocity_reference, nominal_force, rebuilt_cosine_reference
+from lpjax.sensing.perception import Perception
+from lpjax.dynamics.plant import QuadState
+from lpjax.solvers.active_set import solve_active_set_qp
+from lpjax.solvers.closed_form import solve_halfspace_qp
+from lpjax.scenarios.scene import Scenario
+from lpjax.sim.types import SimConfig, SimParams
 
 
 class LivenessDecision(NamedTuple):
@@ -147,8 +144,8 @@ def set_liveness_decision(states: QuadState, moving: Array, params: SimParams, c
     """``liveness.rule=set``: the same flags as :func:`liveness_decision`; the joint speed (k,) of all
     robots is projected on the cone of the k-robot liveness set that orders them faster first (ties:
     the lower index yields; ``fidelity.yielding_robot=lower_index``: by index), exactly
-    (:func:`lpjax.liveness_set.project`). Each robot in a flagged pair scales its reference speed by
-    s'_i / s_i (:func:`lpjax.liveness.speed_scale`), the others by 1; ``yields``: the robot is after
+    (:func:`lpjax.liveness.robot_set.project`). Each robot in a flagged pair scales its reference speed by
+    s'_i / s_i (:func:`lpjax.liveness.pairwise.speed_scale`), the others by 1; ``yields``: the robot is after
     a flagged partner in the ordering, ``partner``: the slowest such partner.
     """
     flag, _, _, speed, _ = _flags_and_roles(states, moving, params, config)
@@ -163,7 +160,7 @@ def set_liveness_decision(states: QuadState, moving: Array, params: SimParams, c
 
 def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array | None, params: SimParams,
                               config: SimConfig) -> LivenessDecision:
-    """The liveness step with the threshold relaxed (``SimConfig.relax``, :mod:`lpjax.relax`).
+    """The liveness step with the threshold relaxed (``SimConfig.relax``, :mod:`lpjax.sim.relax`).
 
     Pair (i, j) acts with weight w = sigmoid((ell_thresh - ell) / T) (T = ``params.liveness_temperature``
     [rad]; times the hard approach test with ``liveness_approaching_only``, which switches where
@@ -194,11 +191,11 @@ def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array 
 def liveness_step(states: QuadState, moving: Array, held, params: SimParams, config: SimConfig):
     """The liveness step with ``config.liveness_hold``: (:class:`LivenessDecision`, the next held state).
 
-    ``held``: the joint-stage carry, a :class:`lpjax.liveness_hold.HoldState` ((k, k) roles of the
+    ``held``: the joint-stage carry, a :class:`lpjax.liveness.hold.HoldState` ((k, k) roles of the
     held pairs), or ``()`` with ``liveness_hold="none"``, where this is :func:`liveness_decision`
     (:func:`set_liveness_decision` with ``liveness_rule="set"``) and ``held`` is passed on
     unchanged. Otherwise the pairs held from earlier steps keep acting, with their roles, until ``liveness.hold``'s release rule holds; the factors of every acting
-    pair are recomputed from the current speeds with its roles (:mod:`lpjax.liveness_hold`).
+    pair are recomputed from the current speeds with its roles (:mod:`lpjax.liveness.hold`).
     ``flagged``: any pair acts (flagged now or held).
     """
     if config.liveness_hold == "none":
@@ -215,7 +212,7 @@ def liveness_step(states: QuadState, moving: Array, held, params: SimParams, con
 
 
 def joint_init(config: SimConfig, dtype):
-    """The joint stage's carry: the held pairs (:class:`lpjax.liveness_hold.HoldState`) with a
+    """The joint stage's carry: the held pairs (:class:`lpjax.liveness.hold.HoldState`) with a
     liveness hold, else ``()`` (the paper's step keeps no state)."""
     if config.liveness and config.liveness_hold != "none":
         return liveness_hold.initial_state(config.num_robots)
@@ -234,7 +231,7 @@ def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConf
     k = config.num_robots
     dtype = step.states.position.dtype
     held = step.carry
-    if config.liveness and config.relax and config.liveness_hold == "none":  # lpjax.relax's smooth threshold
+    if config.liveness and config.relax and config.liveness_hold == "none":  # lpjax.sim.relax's smooth threshold
         decision = relaxed_liveness_decision(step.states, step.controlled, step.presence, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
     elif config.liveness:
@@ -261,8 +258,8 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
     rows perception built (``seen.rows``: the soft-min's one row, or ``multi``'s m rows), with the other
     robots' velocities in h' and h'' under ``cbf.neighbor_motion=velocity`` (or their approach over a
     step added to delta under ``margin``)
-    (:func:`lpjax.barrier.force_cbf_rows`). One row: the closed-form QP; several: the exact active-set QP
-    (:mod:`lpjax.active_set_qp`), whose infeasible steps count in ``qp_infeasible_steps``."""
+    (:func:`lpjax.barriers.point_cloud.force_cbf_rows`). One row: the closed-form QP; several: the exact active-set QP
+    (:mod:`lpjax.solvers.active_set`), whose infeasible steps count in ``qp_infeasible_steps``."""
     plant = params.plant
     if config.in_plane:  # the derivatives of h on the clamped plane z = 0
         seen = seen._replace(barrier=barrier_lib.barrier_in_plane(seen.barrier),

@@ -9,9 +9,9 @@ import jax.numpy as jnp
 
 from lpjax.baselines import mpc_cbf as mpc_lib
 from lpjax.controllers.base import Command, Controller, RobotView
-from lpjax.plant import QuadState
-from lpjax.scenario import Scenario
-from lpjax.types import SimConfig, SimParams
+from lpjax.dynamics.plant import QuadState
+from lpjax.scenarios.scene import Scenario
+from lpjax.sim.types import SimConfig, SimParams
 
 
 def mpc_command(robot, state: QuadState, view_positions, velocities, present, warm_start, scenario: Scenario,

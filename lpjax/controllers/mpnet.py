@@ -10,8 +10,8 @@ import numpy as np
 
 from lpjax.baselines.mpnet.reference import path_tracking_reference
 from lpjax.controllers.base import Command, Controller, RobotView
-from lpjax.nominal import nominal_force
-from lpjax.types import RunInputs
+from lpjax.dynamics.nominal import nominal_force
+from lpjax.sim.types import RunInputs
 
 
 def command(view: RobotView, seen, plan, carry, scenario, params, config, inputs: RunInputs) -> Command:
@@ -26,14 +26,14 @@ def command(view: RobotView, seen, plan, carry, scenario, params, config, inputs
 
 
 def host_inputs(cfg, scenario, centers: np.ndarray, radii: np.ndarray):
-    """A callable (seeds, noises, nominal) -> :class:`~lpjax.types.RunInputs` planning every robot of
+    """A callable (seeds, noises, nominal) -> :class:`~lpjax.sim.types.RunInputs` planning every robot of
     every run (:func:`lpjax.baselines.mpnet.run_plans.plan_runs`: the static spheres, centres (M, 3)
     and radii (M,) [m], cut by the flight plane; the other robots as static discs at their starts).
     Its ``stats`` dict accumulates ``plan_s`` (seconds spent planning), ``plans`` and ``failed``
     (robots; the runs that pad a chunk included)."""
     from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights
     from lpjax.baselines.mpnet.run_plans import disc_map_from_spheres, plan_runs, start_positions
-    from lpjax.schema import ConfigError
+    from lpjax.config.schema import ConfigError
 
     m = cfg.mpnet
     try:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 from lpjax.controllers import lol
-from lpjax.types import RunInputs, SimConfig
+from lpjax.sim.types import RunInputs, SimConfig
 
 
 def replay_source(config: SimConfig) -> SimConfig:
@@ -23,7 +23,7 @@ def replay_source(config: SimConfig) -> SimConfig:
 
 
 def prepare(positions, scenario, params, config: SimConfig, inputs: RunInputs, rollout) -> RunInputs:
-    """Simulate the run's LoL rollout (``rollout``: :func:`lpjax.rollout.rollout`) and keep its
+    """Simulate the run's LoL rollout (``rollout``: :func:`lpjax.sim.rollout.rollout`) and keep its
     positions and velocities (T, k, 3) as the replay."""
     _, _, source = rollout(positions, scenario, params, replay_source(config), inputs)
     return inputs._replace(replay_position=source.position, replay_velocity=source.velocity)

@@ -83,7 +83,7 @@ def rollout_plan_rates(weights, name: str, runs: int, chunk: int, noise: float, 
                        config: PlannerConfig) -> dict:
     import jax.numpy as jnp
 
-    from lpjax.scenario import run_seed
+    from lpjax.scenarios.scene import run_seed
 
     static_map, starts, goals = scenario_map(name)
     starts3, goals3 = np.c_[starts, np.zeros(len(starts))], np.c_[goals, np.zeros(len(goals))]

@@ -9,7 +9,7 @@ Pure pursuit: project the robot's position on the path (closest point over all s
 ``lookahead`` metres further along the path (clamped at the goal) to the carrot, and command
 ``preferred_speed * min(1, remaining / taper_distance)`` toward the carrot, where ``remaining``
 is the distance to the path plus the path length left after the projection, so that the reference
-tapers to zero at the goal like :func:`lpjax.nominal.goal_velocity_reference`. Stateless: on a
+tapers to zero at the goal like :func:`lpjax.dynamics.nominal.goal_velocity_reference`. Stateless: on a
 path that comes back close to itself the projection may jump to a later part.
 
 :func:`path_tracking_reference` also returns the projection itself: the rollout gives the nominal
@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from lpjax.geometry import safe_norm
+from lpjax.dynamics.geometry import safe_norm
 
 
 def pad_path(

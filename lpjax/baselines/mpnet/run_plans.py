@@ -12,7 +12,7 @@ Determinism: a plan's dropout samples come from ``fold_in(fold_in(key(seed), PLA
 robot)``, the run's seed and the robot's index only; the planner's calls have fixed shapes and a
 row's result depends only on that row, so a run's plans do not depend on the batch or chunk it is
 planned in. (``PLANNER_STREAM`` keeps these keys apart from ``key(seed)``, which
-:func:`lpjax.scenario.initial_positions` draws the start jitter from.)
+:func:`lpjax.scenarios.scene.initial_positions` draws the start jitter from.)
 
 Failures are not hidden: a robot without a plan has ``planned`` False and its reason, and its
 states are its start position (a one-state path, so it hovers); the caller must count such a run
@@ -33,7 +33,7 @@ import numpy as np
 from lpjax.baselines.mpnet.maps import ROBOT_RADIUS, DiscMap, make_map, scenario_map, with_robot_discs
 from lpjax.baselines.mpnet.planner import MPNetWeights, PlannerConfig, PlanProblem, plan_many
 from lpjax.baselines.mpnet.reference import pad_path
-from lpjax.scenario import initial_positions
+from lpjax.scenarios.scene import initial_positions
 
 #: States per padded path. Measured (committed weights, runs 1..256 of seed 0, init_noise 0.02, and
 #: runs 1..50 at 0.01): at most 4 states in the doorway, 2 in the intersection (a straight corridor).
@@ -88,7 +88,7 @@ def _start_positions(starts, seeds, noises, nominal):
 
 
 def start_positions(starts, seeds, noises, nominal) -> np.ndarray:
-    """The runs' start positions (B, k, 3), as the rollout draws them (:func:`lpjax.scenario.initial_positions`
+    """The runs' start positions (B, k, 3), as the rollout draws them (:func:`lpjax.scenarios.scene.initial_positions`
     per run): ``starts`` (k, 3) (the scenario's, in the simulation dtype), ``seeds`` (B,) uint32,
     ``noises`` (B,) [m], ``nominal`` (B,) bool."""
     return np.asarray(_start_positions(jnp.asarray(starts), jnp.asarray(np.asarray(seeds, np.uint32)),

@@ -1,0 +1,212 @@
+"""From a composed Hydra config to the simulator's pytrees: static vs dynamic, and validation.
+
+The keys, their types and ranges are :mod:`lpjax.config.schema`'s. ``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
+:class:`~lpjax.sim.types.SimParams`): grid points that differ only in them share one compiled
+program. Every other key is static: each distinct combination is its own group, compiled once.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from lpjax.config import schema
+from lpjax.dynamics.nominal import make_nominal_gains
+from lpjax.dynamics.plant import make_plant_params
+from lpjax import controllers
+from lpjax.scenarios.scene import Scenario, make_scenario, obstacle_spheres
+from lpjax.sensing.sensors import SensorConfig, SensorParams
+from lpjax.config.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-exported)
+from lpjax.dynamics.tracking import make_tracking_gains
+from lpjax.sim.types import SimConfig, SimParams
+
+DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
+
+
+def dtype_of(cfg: DictConfig):
+    name = cfg.sim.dtype
+    if name not in DTYPES:
+        raise ConfigError(f"sim.dtype={name!r}: must be one of [{', '.join(DTYPES)}]")
+    return DTYPES[name]
+
+
+def validate(cfg: DictConfig) -> None:
+    """Check a composed config against :mod:`lpjax.config.schema`; raises :class:`ConfigError`."""
+    schema.validate(cfg)
+
+
+def _obstacle_lists(cfg: DictConfig) -> tuple[list, object]:
+    """The configured obstacle centres (a list) and radii (a number or a list), as plain Python."""
+    o = cfg.scenario.obstacles
+    return OmegaConf.to_container(o.centers), OmegaConf.to_container(o.radii) if OmegaConf.is_list(o.radii) else o.radii
+
+
+def scenario_spheres(cfg: DictConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The static spheres of a composed config: centres (M, 3) [m] and radii (M,) [m]."""
+    return obstacle_spheres(*_obstacle_lists(cfg))
+
+
+def scenario_from_config(cfg: DictConfig) -> Scenario:
+    s = cfg.scenario
+    region = s.get("region", {}) or {}
+    centers, radii = _obstacle_lists(cfg)
+    try:
+        scenario = make_scenario(
+            starts=OmegaConf.to_container(s.starts),
+            goals=OmegaConf.to_container(s.goals),
+            obstacle_centers=centers,
+            obstacle_radii=radii,
+            region_lower=region.get("lower", [-np.inf] * 3),
+            region_upper=region.get("upper", [np.inf] * 3),
+            point_budget=cfg.sensor.point_budget,
+            dtype=dtype_of(cfg),
+        )
+    except ValueError as error:
+        raise ConfigError(str(error)) from None
+    if sensor_config(cfg).casts_rays:  # a ray sensor casts against the spheres themselves
+        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
+        scenario = scenario._replace(sensor_spheres=(jnp.asarray(sphere_centers, dtype_of(cfg)),
+                                                     jnp.asarray(sphere_radii, dtype_of(cfg))))
+    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
+    if controller.scenario_setup is not None:  # the method's own view of the scenario (polygons, discs)
+        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
+        scenario = controller.scenario_setup(cfg, scenario, sphere_centers, sphere_radii, dtype_of(cfg))
+    return scenario
+
+
+def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
+    return SimConfig(
+        num_robots=len(cfg.scenario.starts),
+        steps=int(cfg.sim.steps),
+        substeps=int(cfg.sim.substeps),
+        planar=bool(cfg.fidelity.planar_clamp),
+        order=str(cfg.sim.order),
+        derivatives=str(cfg.fidelity.derivatives),
+        hessian=str(cfg.fidelity.hessian),
+        liveness=bool(cfg.controller.liveness),
+        liveness_fold=bool(cfg.fidelity.liveness_fold),
+        liveness_approaching_only=bool(cfg.fidelity.liveness_approaching_only),
+        liveness_hold=str(cfg.liveness.hold),
+        liveness_rule=str(cfg.liveness.get("rule", "pairwise")),
+        normalize_y=bool(cfg.fidelity.normalize_desired_y),
+        record=record,
+        reference_trajectory=str(cfg.fidelity.reference_trajectory),
+        stale_neighbors=bool(cfg.fidelity.stale_neighbors),
+        perturbation=str(cfg.fidelity.perturbation),
+        yielding_robot=str(cfg.fidelity.yielding_robot),
+        stop_at_collision=bool(cfg.fidelity.stop_at_collision),
+        nearest=str(cfg.sim.get("nearest", "matmul")),
+        early_exit=bool(cfg.sim.get("early_exit", True)),
+        method=str(cfg.controller.get("method", "livepoint")),
+        orca_max_neighbors=int(cfg.orca.max_neighbors),
+        mpc=mpc_config(cfg),
+        replayed_robot=int(cfg.controller.get("replayed_robot", -1)),
+        barrier=str(cfg.cbf.barrier),
+        neighbor_motion=str(cfg.cbf.neighbor_motion),
+        multi_count=int(cfg.cbf.multi_count),
+        multi_order=str(cfg.cbf.multi_order),
+        sampling_margin=str(cfg.cbf.sampling_margin),
+        in_plane=bool(cfg.cbf.in_plane),
+        softmin_hessian=str(cfg.cbf.softmin_hessian),
+        relax=bool(cfg.sensitivity.relax),
+        sensor=sensor_config(cfg),
+    )
+
+
+def sensor_config(cfg: DictConfig) -> SensorConfig:
+    """The sensor's static settings (``sensor.*``, lpjax.sensing.sensors)."""
+    s = cfg.sensor
+    return SensorConfig(model=str(s.model), horizontal_beams=int(s.horizontal_beams), channels=int(s.channels),
+                        vertical_fov=float(s.vertical_fov), width=int(s.width), height=int(s.height),
+                        fov=float(s.fov), delay=int(s.delay))
+
+
+def mpc_config(cfg: DictConfig):
+    """The MPC-CBF's static settings (horizon, iteration counts)."""
+    from lpjax.baselines.mpc_cbf import MPCConfig
+
+    m = cfg.mpc
+    return MPCConfig(horizon=int(m.horizon), sqp_iterations=int(m.sqp_iterations), qp_iterations=int(m.qp_iterations))
+
+
+def mpc_params(cfg: DictConfig, dtype):
+    """The MPC-CBF's dynamic parameters (``controller=mpc_cbf``; built for every config: a few scalars).
+    The robot and the other robots are discs of ``sensor.robot_radius``."""
+    from lpjax.baselines.mpc_cbf import make_mpc_params
+
+    m = cfg.mpc
+    return make_mpc_params(dt=float(m.dt), gamma=float(m.gamma), state_weight=float(m.state_weight),
+                           terminal_weight=float(m.terminal_weight), input_weight=float(m.input_weight),
+                           max_acceleration=float(m.max_acceleration), max_speed=float(m.max_speed),
+                           robot_radius=float(cfg.sensor.robot_radius), other_radius=float(cfg.sensor.robot_radius),
+                           slack_linear=float(m.slack_linear), slack_quadratic=float(m.slack_quadratic), dtype=dtype)
+
+
+def sim_params_from_config(cfg: DictConfig) -> SimParams:
+    dtype = dtype_of(cfg)
+
+    def scalar(value):
+        return jnp.asarray(float(value), dtype)
+
+    plant = make_plant_params(
+        mass=cfg.plant.mass,
+        inertia=cfg.plant.inertia,
+        gravity=cfg.plant.gravity,
+        substep_dt=cfg.sim.control_dt / cfg.sim.substeps,
+        dtype=dtype,
+        divide_by_mass=bool(cfg.fidelity.divide_by_mass),
+    )
+    return SimParams(
+        plant=plant,
+        nominal_gains=make_nominal_gains(cfg.plant.mass, cfg.nominal.state_weight, cfg.nominal.input_weight, dtype),
+        tracking_gains=make_tracking_gains(cfg.tracking.attitude_gain, cfg.tracking.rate_gain, dtype),
+        delta=scalar(cfg.cbf.delta),
+        alpha0=scalar(cfg.cbf.alpha0),
+        alpha1=scalar(cfg.cbf.alpha1),
+        softmin_kappa=scalar(cfg.cbf.softmin_kappa),
+        liveness_threshold=scalar(cfg.liveness.thresh),
+        liveness_zeta=scalar(cfg.liveness.zeta),
+        liveness_epsilon=scalar(cfg.liveness.epsilon),
+        liveness_release_threshold=scalar(cfg.liveness.release_thresh),
+        liveness_release_distance=scalar(cfg.liveness.release_distance),
+        speed_floor=scalar(cfg.liveness.speed_floor),
+        preferred_speed=scalar(cfg.nominal.preferred_speed),
+        taper_distance=scalar(cfg.nominal.taper_distance),
+        reference_end_time=scalar(cfg.nominal.reference_end_time),
+        reference_horizon_divisor=scalar(cfg.nominal.reference_horizon_divisor),
+        control_dt=scalar(cfg.sim.control_dt),
+        arrival_radius=scalar(cfg.metrics.arrival_radius),
+        collision_distance=scalar(cfg.metrics.collision_distance),
+        robot_radius=scalar(cfg.sensor.robot_radius),
+        contact_tolerance=scalar(cfg.metrics.contact_tolerance),
+        orca=orca_params(cfg, dtype),
+        mpc=mpc_params(cfg, dtype),
+        path_lookahead=scalar(cfg.mpnet.lookahead),
+        liveness_temperature=scalar(cfg.sensitivity.liveness_temperature),
+        fade_time=scalar(cfg.sensitivity.fade_time),
+        sensor=SensorParams(noise=scalar(cfg.sensor.noise), dropout=scalar(cfg.sensor.dropout),
+                            range=scalar(cfg.sensor.range)),
+    )
+
+
+def orca_params(cfg: DictConfig, dtype):
+    """RVO2's agent parameters for ``controller=orca`` (built for every config: they are a few scalars)."""
+    from lpjax.baselines.orca import make_params
+
+    o = cfg.orca
+    return make_params(len(cfg.scenario.starts), radius=float(o.radius), max_speed=float(o.max_speed),
+                       neighbor_dist=float(o.neighbor_dist), time_horizon=float(o.time_horizon),
+                       time_step=float(cfg.sim.control_dt), time_horizon_obst=float(o.time_horizon_obst), dtype=dtype)
+
+
+def run_inputs_from_config(cfg: DictConfig, scenario: Scenario):
+    """The host-side per-chunk inputs a controller needs before its rollout, or None: a callable
+    (seeds, noises, nominal) -> :class:`~lpjax.sim.types.RunInputs` from the controller's
+    ``host_inputs`` hook (``controller=mpnet``: every robot of every run planned with MPNet), with a
+    ``stats`` dict of what it did (reported in ``meta.json``)."""
+    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
+    if controller.host_inputs is None:
+        return None
+    centers, radii = scenario_spheres(cfg)
+    return controller.host_inputs(cfg, scenario, centers, radii)

@@ -1,0 +1,207 @@
+"""The simulator's three inputs besides the scenario: static configuration (:class:`SimConfig`,
+hashable: each distinct value compiles its own program), dynamic parameters (:class:`SimParams`,
+traced arrays: a sweep over them never recompiles) and per-run inputs computed before a rollout
+(:class:`RunInputs`).
+
+Both hold the settings of every stage (perception, the controllers, tracking, the plant, metrics):
+one flat table that :mod:`lpjax.config` fills from the composed Hydra config, so a stage reads
+only its own fields. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax import Array
+
+from lpjax.barriers import point_cloud as barrier_lib
+from lpjax.sensing import nearest as nearest_lib
+from lpjax.baselines import mpc_cbf as mpc_lib
+from lpjax.baselines import orca as orca_lib
+from lpjax.liveness.hold import HOLDS as LIVENESS_HOLDS
+from lpjax.liveness.robot_set import RULES as LIVENESS_RULES
+from lpjax.dynamics.nominal import NominalGains
+from lpjax.dynamics.plant import PlantParams
+from lpjax.sensing.sensors import SensorConfig, SensorParams
+from lpjax.dynamics.tracking import TrackingGains
+
+ORDERS = ("sequential", "simultaneous")
+DERIVATIVES = ("analytic", "quadratic_fit")
+REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
+PERTURBATIONS = ("speed_reference", "velocity_state")
+YIELDING_ROBOTS = ("slower", "lower_index")
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """Static settings: each distinct value compiles its own program.
+
+    By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
+    stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
+    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier,
+    neighbor_motion, multi_count and softmin_hessian of the CBF (``cbf.*``, read by perception and
+    LivePoint's command); liveness and its flags, liveness_hold, reference_trajectory, perturbation,
+    yielding_robot for LivePoint; orca_max_neighbors;
+    mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
+    (normalize_y); ``sensor``: the sensor model and its static settings
+    (:class:`lpjax.sensing.sensors.SensorConfig`); ``relax`` (``sensitivity.relax``): the gradient mode's smooth liveness threshold,
+    arrival and run end (:mod:`lpjax.sim.relax`; off: the simulator as it is).
+    """
+
+    num_robots: int
+    steps: int = 400
+    substeps: int = 20
+    planar: bool = True
+    order: str = "sequential"
+    derivatives: str = "analytic"
+    hessian: str = "plane"
+    liveness: bool = True
+    liveness_fold: bool = True
+    liveness_approaching_only: bool = True
+    liveness_hold: str = "none"
+    liveness_rule: str = "pairwise"
+    normalize_y: bool = True
+    record: bool = False
+    reference_trajectory: str = "goal_velocity"
+    stale_neighbors: bool = False
+    perturbation: str = "speed_reference"
+    yielding_robot: str = "slower"
+    stop_at_collision: bool = True
+    nearest: str = "matmul"
+    early_exit: bool = True
+    method: str = "livepoint"
+    orca_max_neighbors: int = 10
+    mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
+    replayed_robot: int = -1
+    barrier: str = "nearest"
+    neighbor_motion: str = "none"
+    multi_count: int = 2
+    multi_order: str = "distance"
+    sampling_margin: str = "none"
+    in_plane: bool = False
+    softmin_hessian: str = "obstacle"
+    relax: bool = False
+    sensor: SensorConfig = SensorConfig()
+
+    def __post_init__(self):
+        if self.order not in ORDERS:
+            raise ValueError(f"sim.order: {self.order!r} is not one of {ORDERS}")
+        if self.derivatives not in DERIVATIVES:
+            raise ValueError(f"fidelity.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
+        if self.hessian not in barrier_lib.HESSIANS:
+            raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
+        for key, value, allowed in (
+            ("fidelity.reference_trajectory", self.reference_trajectory, REFERENCE_TRAJECTORIES),
+            ("fidelity.perturbation", self.perturbation, PERTURBATIONS),
+            ("fidelity.yielding_robot", self.yielding_robot, YIELDING_ROBOTS),
+            ("liveness.hold", self.liveness_hold, LIVENESS_HOLDS),
+            ("liveness.rule", self.liveness_rule, LIVENESS_RULES),
+        ):
+            if value not in allowed:
+                raise ValueError(f"{key}: {value!r} is not one of {allowed}")
+        if self.liveness_rule == "set":  # the set rule's projection acts through the reference speed, per step
+            for key, value, needed in (("liveness.hold", self.liveness_hold, "none"),
+                                       ("fidelity.perturbation", self.perturbation, "speed_reference"),
+                                       ("sensitivity.relax", self.relax, False)):
+                if value != needed:
+                    raise ValueError(f"liveness.rule=set: needs {key}={needed} (got {value!r})")
+        if self.nearest not in nearest_lib.SEARCHES:
+            raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
+        if self.barrier not in barrier_lib.BARRIERS:
+            raise ValueError(f"cbf.barrier: {self.barrier!r} is not one of {barrier_lib.BARRIERS}")
+        if self.neighbor_motion not in barrier_lib.NEIGHBOR_MOTIONS:
+            raise ValueError(f"cbf.neighbor_motion: {self.neighbor_motion!r} is not one of "
+                             f"{barrier_lib.NEIGHBOR_MOTIONS}")
+        if self.softmin_hessian not in barrier_lib.SOFTMIN_CURVATURES:
+            raise ValueError(f"cbf.softmin_hessian: {self.softmin_hessian!r} is not one of "
+                             f"{barrier_lib.SOFTMIN_CURVATURES}")
+        if self.multi_count not in barrier_lib.MULTI_COUNTS:
+            raise ValueError(f"cbf.multi_count: {self.multi_count!r} is not one of {barrier_lib.MULTI_COUNTS}")
+        if self.multi_order not in barrier_lib.MULTI_ORDERS:
+            raise ValueError(f"cbf.multi_order: {self.multi_order!r} is not one of {barrier_lib.MULTI_ORDERS}")
+        if self.sampling_margin not in barrier_lib.SAMPLING_MARGINS:
+            raise ValueError(f"cbf.sampling_margin: {self.sampling_margin!r} is not one of "
+                             f"{barrier_lib.SAMPLING_MARGINS}")
+        if self.barrier != "nearest" and self.derivatives != "analytic":
+            raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
+                             "is the nearest-point barrier's)")
+        if not -1 <= self.replayed_robot < self.num_robots:
+            raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} is not -1 or a robot index "
+                             f"in [0, {self.num_robots})")
+
+
+class SimParams(NamedTuple):
+    """Dynamic parameters of one run (all traced arrays; a batch stacks them).
+
+    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; softmin_kappa [1/m^2]: the
+    soft-min barrier's sharpness (``cbf.barrier=softmin``); liveness_threshold
+    [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
+    epsilon; liveness_release_threshold [rad] and liveness_release_distance [m]: the release rules
+    of ``SimConfig.liveness_hold`` (``angle``, ``passed``; :mod:`lpjax.liveness.hold`);
+    speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
+    taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
+    reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
+    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
+    contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
+    obstacle clearance < robot_radius - tolerance); orca: RVO2's agent
+    parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
+    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``);
+    liveness_temperature [rad] and fade_time [s]: the relaxations' (``SimConfig.relax``,
+    :mod:`lpjax.sim.relax`; unused without it); sensor: the ray sensors' noise, dropout and range
+    (:class:`lpjax.sensing.sensors.SensorParams`; unused by the exact sensor).
+    """
+
+    plant: PlantParams
+    nominal_gains: NominalGains
+    tracking_gains: TrackingGains
+    delta: Array
+    alpha0: Array
+    alpha1: Array
+    softmin_kappa: Array
+    liveness_threshold: Array
+    liveness_zeta: Array
+    liveness_epsilon: Array
+    liveness_release_threshold: Array
+    liveness_release_distance: Array
+    speed_floor: Array
+    preferred_speed: Array
+    taper_distance: Array
+    reference_end_time: Array
+    reference_horizon_divisor: Array
+    control_dt: Array
+    arrival_radius: Array
+    collision_distance: Array
+    robot_radius: Array
+    contact_tolerance: Array
+    orca: orca_lib.ORCAParams
+    mpc: mpc_lib.MPCParams
+    path_lookahead: Array
+    liveness_temperature: Array
+    fade_time: Array
+    sensor: SensorParams | None = None
+
+
+class RunInputs(NamedTuple):
+    """Per-run inputs computed before the rollout (a batch stacks them; see :func:`empty_inputs`).
+
+    path_states (k, P, 3) [m], path_mask (k, P) bool, path_planned (k,) bool: each robot's planned
+    path, padded (``method="mpnet"``; planned False: no path was found); replay_position,
+    replay_velocity (T, k, 3): the recorded trajectory the replayed robot follows, state after each
+    control step (``replayed_robot`` >= 0; filled in by the ``single`` controller's ``prepare`` hook,
+    :mod:`lpjax.controllers.single`, from the same run under LoL).
+    """
+
+    path_states: Array
+    path_mask: Array
+    path_planned: Array
+    replay_position: Array
+    replay_velocity: Array
+
+
+def empty_inputs(positions: Array) -> RunInputs:
+    """Inputs of a run that needs none: one-state paths at the start, planned, no replay."""
+    k = positions.shape[0]
+    return RunInputs(positions[:, None, :], jnp.ones((k, 1), bool), jnp.ones((k,), bool),
+                     jnp.zeros((1, k, 3), positions.dtype), jnp.zeros((1, k, 3), positions.dtype))

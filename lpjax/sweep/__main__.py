@@ -1,0 +1,8 @@
+"""``python -m lpjax.sweep``."""
+
+import sys
+
+from lpjax.sweep.execute import main
+
+if __name__ == "__main__":
+    sys.exit(main())
