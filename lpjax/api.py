@@ -8,11 +8,11 @@ both returning :class:`Results`: the per-run rows (``runs.parquet``'s frame), th
 (``summary.csv``'s), the recorded trajectories as labelled arrays (:class:`Records`), the points and
 their resolved configs.
 
-Both go through the sweep's own functions (:func:`lpjax.sweep.execute`): the overrides are composed
+Both go through the sweep's own functions (:func:`lpjax.sweep.executor`): the overrides are composed
 and validated by :mod:`lpjax.config.compose` and :mod:`lpjax.config.schema` exactly as on the command line (a bad
 value raises :class:`~lpjax.config.schema.ConfigError` whose message is the line the command prints after
 ``lpjax.sweep: error:``), grid points are grouped by static signature (each group one compiled
-program, :func:`lpjax.sweep.execute.plan_groups`), runs are seeded, chunked and padded the same way, and
+program, :func:`lpjax.sweep.executor.plan_groups`), runs are seeded, chunked and padded the same way, and
 the rows are those the command writes, bit for bit. Nothing is written to disk unless ``out_dir``
 is given; then the command's files are written there (and a rerun resumes, as the command does).
 
@@ -118,7 +118,7 @@ def cli_precision():
 
 
 def _execute(points, out_dir, progress: bool, command: str) -> Results:
-    from lpjax.sweep import execute as sweep
+    from lpjax.sweep import executor as sweep
 
     with cli_precision():
         result = sweep.execute(points, output_dir=None if out_dir is None else str(out_dir), quiet=not progress,
@@ -127,7 +127,7 @@ def _execute(points, out_dir, progress: bool, command: str) -> Results:
 
 
 def _results(result: dict) -> Results:
-    from lpjax.sweep.execute import make_results
+    from lpjax.sweep.executor import make_results
 
     return make_results(result["runs"], result["summary"], result["records"], result["configs"], result["grid_keys"],
                         result["meta"], result["output_dir"])

@@ -44,7 +44,7 @@ def main() -> None:
     from lpjax.engine import batching
     from lpjax.liveness import robot_set as liveness_set
     from lpjax.sim import rollout
-    from lpjax.sweep import execute as sweep
+    from lpjax.sweep import executor as sweep
     from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.controllers import livepoint
     from lpjax.scenarios.scene import initial_positions, run_seed

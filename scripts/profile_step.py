@@ -30,7 +30,7 @@ def main() -> None:
     from lpjax.engine import batching
     from lpjax.sensing import perception
     from lpjax.sim import rollout
-    from lpjax.sweep import execute as sweep
+    from lpjax.sweep import executor as sweep
     from lpjax.controllers.base import RobotView, StepView
     from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.dynamics.plant import advance

@@ -86,7 +86,7 @@ def test_rollout_names_no_control_method():
     lpjax/rollout.py, code, strings or comments."""
     from lpjax.controllers import METHODS
 
-    text = (PACKAGE / "rollout.py").read_text().lower()
+    text = (PACKAGE / "sim" / "rollout.py").read_text().lower()
     names = set(METHODS) | {"mpc", "rvo2", "orca", "mpnet", "livepoint", "lol", "single"}
     found = sorted(n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n)}(?![a-z0-9])", text))
     assert not found, found
@@ -104,3 +104,105 @@ def test_every_registered_method_has_a_module_and_a_config():
     conf = PACKAGE.parent / "conf" / "controller"
     methods = {yaml.safe_load(p.read_text())["controller"]["method"] for p in conf.glob("*.yaml")}
     assert methods == set(controllers.METHODS)
+
+
+# --- the layers -------------------------------------------------------------------------------------
+
+#: The simulator: everything a rollout or a batch of rollouts runs.
+SIMULATOR = ("lpjax.dynamics", "lpjax.scenarios", "lpjax.sensing", "lpjax.barriers", "lpjax.solvers",
+             "lpjax.liveness", "lpjax.controllers", "lpjax.baselines", "lpjax.sim", "lpjax.engine")
+#: The math core: the paper's concepts as pure functions, below every method and the rollout.
+CORE = ("lpjax.dynamics", "lpjax.scenarios", "lpjax.sensing", "lpjax.barriers", "lpjax.solvers", "lpjax.liveness")
+#: What sits on top of the simulator and must never be imported by it.
+ABOVE_SIMULATOR = ("lpjax.sweep", "lpjax.studies", "lpjax.figures", "lpjax.paper", "lpjax.api", "lpjax.table",
+                   "lpjax.bench", "lpjax.plot", "lpjax.merge",
+                   # the baselines' training and evaluation code (host-side, offline)
+                   "lpjax.baselines.mpnet.train", "lpjax.baselines.mpnet.data", "lpjax.baselines.mpnet.evaluate")
+#: The configuration layer (no JAX: --help and validation stay instant) and what it may import at module level.
+CONFIG = ("lpjax.config",)
+CONFIG_MAY_IMPORT = ("lpjax.config", "lpjax.scenarios.families", "lpjax.version")
+#: The JAX-free modules the config layer reaches.
+JAX_FREE = ("lpjax.config", "lpjax.scenarios.families", "lpjax.version")
+
+
+def within(module: str, prefixes) -> bool:
+    return any(module == p or module.startswith(p + ".") for p in prefixes)
+
+
+def imports_of(path: pathlib.Path, modules: set[str], package: str):
+    """(imported module or top-level package name, line, inside a function) for each import in ``path``;
+    an external import is named by its top-level package (``jax``, ``numpy``)."""
+    tree = ast.parse(path.read_text())
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            inside.update(id(n) for n in ast.walk(node) if n is not node)
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base for a in node.names]
+        else:
+            continue
+        if isinstance(node, ast.ImportFrom) and node.module == "__future__":
+            continue
+        for target in targets:
+            if target.split(".")[0] != "lpjax":
+                found.append((target.split(".")[0], node.lineno, id(node) in inside))
+                continue
+            while target and target not in modules:
+                target = target.rpartition(".")[0]
+            if target:
+                found.append((target, node.lineno, id(node) in inside))
+    return found
+
+
+def all_imports():
+    modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+    for name, path in sorted(modules.items()):
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for target, line, in_function in imports_of(path, set(modules), package):
+            yield name, path, target, line, in_function
+
+
+def crossings(rule):
+    return sorted({f"{path.relative_to(PACKAGE.parent)}:{line} {name} imports {target}"
+                   for name, path, target, line, in_function in all_imports() if rule(name, target, in_function)})
+
+
+def test_the_simulator_never_imports_what_sits_above_it():
+    """dynamics … engine never import the sweep, the studies, the figures, the paper's tables, the API or
+    the baselines' training code -- at module level or inside a function."""
+    found = crossings(lambda name, target, _: within(name, SIMULATOR) and not within(name, ABOVE_SIMULATOR)
+                      and within(target, ABOVE_SIMULATOR))
+    assert not found, "\n".join(found)
+
+
+def test_the_core_never_imports_a_method_or_the_rollout():
+    """The paper's concepts (dynamics, scenarios, sensing, barriers, solvers, liveness) import no controller,
+    baseline, simulator tree or engine: a method is built from them, never the other way round."""
+    found = crossings(lambda name, target, _: within(name, CORE) and target.startswith("lpjax.")
+                      and not within(target, CORE + CONFIG))
+    assert not found, "\n".join(found)
+
+
+def test_the_config_layer_imports_no_jax():
+    """lpjax.config's modules import, at module level, only the config layer, the scenario families'
+    geometry (numpy) and the version -- no JAX, no simulator module -- so --help and validation start at once."""
+    found = crossings(lambda name, target, in_function: within(name, JAX_FREE) and not in_function
+                      and (target in ("jax", "jaxlib", "optax", "chex")
+                           or (target.startswith("lpjax.") and not within(target, CONFIG_MAY_IMPORT))))
+    assert not found, "\n".join(found)
+
+
+def test_layer_rules_see_a_crossing():
+    """The rules fire on a made-up crossing (they are not vacuous)."""
+    assert within("lpjax.sim.rollout", SIMULATOR) and within("lpjax.sweep.executor", ABOVE_SIMULATOR)
+    assert not within("lpjax.simulator", ("lpjax.sim",))
+    names = {name for name, *_ in all_imports()}
+    assert {"lpjax.sim.rollout", "lpjax.config.schema", "lpjax.sensing.perception"} <= names

@@ -93,7 +93,7 @@ def save_records(path: str, records: list[dict]) -> None:
 
 
 def _grid_value(cfg, key: str):
-    """The value that ran for swept ``key`` (as :func:`lpjax.sweep.execute.grid_value`)."""
+    """The value that ran for swept ``key`` (as :func:`lpjax.sweep.executor.grid_value`)."""
     from omegaconf import OmegaConf
 
     value = OmegaConf.select(cfg, key)
@@ -697,7 +697,7 @@ def trajectories_figure(source, groups=None, config=None):
 
 
 def plot_trajectories(path: str, records: list[dict], cfg=None) -> None:
-    """Save the top-down plot of the sweep's recorded groups (:func:`lpjax.sweep.execute.record_runs`'
+    """Save the top-down plot of the sweep's recorded groups (:func:`lpjax.sweep.executor.record_runs`'
     dicts): one panel per group, drawn with that group's scenario (``record["cfg"]``; ``cfg``: the
     fallback for records without one); ``record["rows"]`` says how each run ended (else the
     recorded statuses do)."""

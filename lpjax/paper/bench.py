@@ -1,7 +1,7 @@
 """``python -m lpjax.bench [WORKLOAD ...] [--runs N] [--chunk N] [--devices N] [overrides ...]``.
 
 Named workloads, each run the way a sweep runs it: the config composed by lpjax's own
-composition (:func:`lpjax.sweep.execute.compose_points`), the runs' seeds and parameters built as the
+composition (:func:`lpjax.sweep.executor.compose_points`), the runs' seeds and parameters built as the
 sweep builds them, and the chunks streamed through :func:`lpjax.engine.batching.iterate_chunks` on the
 devices :func:`lpjax.engine.runtime.configure` set up. A workload is a list of Hydra overrides
 (:data:`WORKLOADS`); extra ``key=value`` arguments are added to every workload (e.g.
@@ -66,7 +66,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     import numpy as np
 
     from lpjax.engine import batching
-    from lpjax.sweep import execute as sweep
+    from lpjax.sweep import executor as sweep
     from lpjax.sim.from_config import (
         ConfigError, run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config,
     )
@@ -80,7 +80,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     except ConfigError as error:
         print(f"lpjax.bench: skipping {name}: its config does not compose here ({error})", file=sys.stderr)
         return None
-    # the sweep's own set-up of one grid point (lpjax.sweep.execute.run_group): nominal run 0, then perturbed runs
+    # the sweep's own set-up of one grid point (lpjax.sweep.executor.run_group): nominal run 0, then perturbed runs
     scenario = scenario_from_config(cfg)
     config = sim_config_from_config(cfg)
     params = batching.stack_params([sim_params_from_config(cfg)], [runs])
@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     cache = args.compile_cache if args.compile_cache is not None else (setup.compile_cache if setup else runtime.DEFAULT)
     runtime.configure(devices, None if cache in ("off", "") else cache)
 
-    from lpjax.sweep import execute as sweep
+    from lpjax.sweep import executor as sweep
 
     sweep.listen_to_compiles()
     rows = []

@@ -187,13 +187,13 @@ def to_latex(table: pd.DataFrame) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lpjax.sweep.execute import run_command
+    from lpjax.sweep.executor import run_command
 
     return run_command("lpjax.table", __doc__, argv, _table)
 
 
 def _table(argv: list[str]) -> int:
-    from lpjax.sweep.execute import execute, expand_overrides
+    from lpjax.sweep.executor import execute, expand_overrides
 
     _, points = expand_overrides(table_overrides(argv))
     result = execute(points)

@@ -117,33 +117,24 @@ def _residuals(h, g, c, d, it: _Iterate):
     )
 
 
-def solve_qp(
-    hessian: Array,
-    linear: Array,
-    constraint_matrix: Array,
-    constraint_bound: Array,
-    mask: Array | None = None,
-    *,
-    iterations: int = 30,
-    tolerance: float | None = None,
-    gap_tolerance: float | None = None,
-    infeasibility_tolerance: float = 1e-6,
-) -> QPSolution:
-    """Solve min 1/2 x^T H x + g^T x s.t. C x <= d. Shapes H (n, n), g (n,), C (m, n), d (m,),
-    mask (m,) bool (True: the row counts). ``iterations`` (static): IPM iterations;
-    ``tolerance``, ``gap_tolerance``: relative residual and duality-gap tolerances (defaults
-    :func:`default_tolerance`, :func:`default_gap_tolerance`)."""
+class _ScaledProblem(NamedTuple):
+    """The QP with unit-norm rows and an O(1) cost (x* unchanged): H (n, n), g (n,), C (m, n), d (m,);
+    ``row_scale`` (m,) and ``cost_scale`` () turn its multipliers back into the original problem's."""
+
+    h: Array
+    g: Array
+    c: Array
+    d: Array
+    row_scale: Array
+    cost_scale: Array
+
+
+def _scaled_problem(hessian, linear, constraint_matrix, constraint_bound, mask) -> _ScaledProblem:
     h = jnp.asarray(hessian)
     dtype = h.dtype
     g = jnp.asarray(linear, dtype)
     c = jnp.asarray(constraint_matrix, dtype)
     d = jnp.asarray(constraint_bound, dtype)
-    n, m = h.shape[0], c.shape[0]
-    tol = default_tolerance(dtype) if tolerance is None else tolerance
-    gap_tol = default_gap_tolerance(dtype) if gap_tolerance is None else gap_tolerance
-    if mask is None:
-        mask = jnp.ones((m,), bool)
-
     # unit-norm rows; dropped rows and rows without any x-dependence (whose d is >= 0)
     # become 0 . x <= 1, which the slack s = 1 satisfies with z -> 0
     row_norm = jnp.linalg.norm(c, axis=1)
@@ -157,14 +148,23 @@ def solve_qp(
 
     # the cost scaled to O(1) (x* unchanged; multipliers scaled back on return)
     cost_scale = jnp.maximum(1.0, jnp.maximum(jnp.max(jnp.abs(h)), jnp.max(jnp.abs(g))))
-    h = h / cost_scale
-    g = g / cost_scale
+    return _ScaledProblem(h / cost_scale, g / cost_scale, c, d, scale, cost_scale)
 
-    eye = jnp.eye(n, dtype=dtype)
+
+def _regularization(h: Array) -> Array:
+    """A tiny proximal term that keeps the reduced matrix positive definite for PSD H and
+    rank-deficient C; it only changes the Newton direction, never the residuals that define the solution."""
     h_scale = 1.0 + jnp.max(jnp.abs(h))
-    # a tiny proximal term keeps the reduced matrix positive definite for PSD H and rank-deficient
-    # C; it only changes the Newton direction, never the residuals that define the solution
-    regularization = 1e3 * jnp.finfo(dtype).eps * h_scale
+    return 1e3 * jnp.finfo(h.dtype).eps * h_scale
+
+
+def _interior_point(qp: _ScaledProblem, iterations: int, tol, gap_tol) -> _Iterate:
+    """Mehrotra predictor-corrector iterations (a fixed count, frozen once converged or non-finite)."""
+    h, g, c, d = qp.h, qp.g, qp.c, qp.d
+    dtype = h.dtype
+    n, m = h.shape[0], c.shape[0]
+    eye = jnp.eye(n, dtype=dtype)
+    regularization = _regularization(h)
     weight_cap = 1e-2 / float(jnp.finfo(dtype).eps)
 
     # start: the minimiser of 1/2 x^T H x + g^T x + 1/2 |C x - d|^2, slacks and multipliers
@@ -210,17 +210,30 @@ def solve_qp(
         new = jax.tree.map(lambda old, prop: jnp.where(frozen, old, prop), it, proposal)
         return new._replace(done=frozen, failed=it.failed | (~it.done & ~converged & ~finite))
 
-    final = jax.lax.fori_loop(0, iterations, step, start)
-    _, _, primal_rel, dual_rel, mu_rel, _ = _residuals(h, g, c, d, final)
-    solved = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < gap_tol)
+    return jax.lax.fori_loop(0, iterations, step, start)
 
-    # polish: guess the active set (s < z), solve the equality-constrained QP on it by the
-    # method of multipliers started at the interior-point multipliers, and keep the result only
-    # if it passes the KKT test (feasible, multipliers >= 0, stationary; complementarity holds
-    # by construction). This removes the last interior-point offset of weakly active rows.
+
+class _Polished(NamedTuple):
+    """The polish's candidate: x (n,), z (m,), its relative primal and dual residuals, and whether it
+    passed the KKT test."""
+
+    x: Array
+    z: Array
+    primal: Array
+    dual: Array
+    ok: Array
+
+
+def _polish(qp: _ScaledProblem, mask: Array, final: _Iterate, tol) -> _Polished:
+    """Guess the active set (s < z), solve the equality-constrained QP on it by the method of
+    multipliers started at the interior-point multipliers, and test the result for KKT (feasible,
+    multipliers >= 0, stationary; complementarity holds by construction). This removes the last
+    interior-point offset of weakly active rows."""
+    h, g, c, d = qp.h, qp.g, qp.c, qp.d
+    eye = jnp.eye(h.shape[0], dtype=h.dtype)
     active = mask & (final.s < final.z)
     penalty = 1e3
-    polish_factor = linear_solve.cholesky(h + penalty * (c.T * active) @ c + regularization * eye)
+    polish_factor = linear_solve.cholesky(h + penalty * (c.T * active) @ c + _regularization(h) * eye)
     polished_x, polished_z = final.x, jnp.where(active, final.z, 0.0)
     for _ in range(_POLISH_ITERATIONS):
         rhs = -g - c.T @ polished_z + penalty * c.T @ jnp.where(active, d, 0.0)
@@ -238,13 +251,46 @@ def solve_qp(
         & jnp.all(jnp.isfinite(polished_x))
         & jnp.all(jnp.isfinite(polished_z))
     )
-    use_polish = polished_ok & ~final.failed
+    return _Polished(polished_x, polished_z, polished_primal, polished_dual, polished_ok)
+
+
+def solve_qp(
+    hessian: Array,
+    linear: Array,
+    constraint_matrix: Array,
+    constraint_bound: Array,
+    mask: Array | None = None,
+    *,
+    iterations: int = 30,
+    tolerance: float | None = None,
+    gap_tolerance: float | None = None,
+    infeasibility_tolerance: float = 1e-6,
+) -> QPSolution:
+    """Solve min 1/2 x^T H x + g^T x s.t. C x <= d. Shapes H (n, n), g (n,), C (m, n), d (m,),
+    mask (m,) bool (True: the row counts). ``iterations`` (static): IPM iterations;
+    ``tolerance``, ``gap_tolerance``: relative residual and duality-gap tolerances (defaults
+    :func:`default_tolerance`, :func:`default_gap_tolerance`)."""
+    dtype = jnp.asarray(hessian).dtype
+    m = jnp.shape(constraint_matrix)[0]
+    tol = default_tolerance(dtype) if tolerance is None else tolerance
+    gap_tol = default_gap_tolerance(dtype) if gap_tolerance is None else gap_tolerance
+    if mask is None:
+        mask = jnp.ones((m,), bool)
+    qp = _scaled_problem(hessian, linear, constraint_matrix, constraint_bound, mask)
+    h, g, c, d = qp.h, qp.g, qp.c, qp.d
+
+    final = _interior_point(qp, iterations, tol, gap_tol)
+    _, _, primal_rel, dual_rel, mu_rel, _ = _residuals(h, g, c, d, final)
+    solved = (primal_rel < tol) & (dual_rel < tol) & (mu_rel < gap_tol)
+
+    polished = _polish(qp, mask, final, tol)
+    use_polish = polished.ok & ~final.failed
     final = final._replace(
-        x=jnp.where(use_polish, polished_x, final.x), z=jnp.where(use_polish, jnp.maximum(polished_z, 0.0), final.z)
+        x=jnp.where(use_polish, polished.x, final.x), z=jnp.where(use_polish, jnp.maximum(polished.z, 0.0), final.z)
     )
     solved = solved | use_polish
-    primal_rel = jnp.where(use_polish, jnp.maximum(polished_primal, 0.0), primal_rel)
-    dual_rel = jnp.where(use_polish, polished_dual, dual_rel)
+    primal_rel = jnp.where(use_polish, jnp.maximum(polished.primal, 0.0), primal_rel)
+    dual_rel = jnp.where(use_polish, polished.dual, dual_rel)
     mu_rel = jnp.where(use_polish, 0.0, mu_rel)
     finite = ~final.failed & jnp.all(jnp.isfinite(final.x)) & jnp.all(jnp.isfinite(final.z))
     # Farkas: z >= 0 with C^T z = 0 and d^T z < 0 proves C x <= d empty
@@ -255,7 +301,7 @@ def solve_qp(
         NON_FINITE,
         jnp.where(solved, SOLVED, jnp.where(certificate, PRIMAL_INFEASIBLE, MAX_ITERATIONS)),
     ).astype(jnp.int32)
-    multipliers = jnp.where(mask, final.z * scale * cost_scale, 0.0)
+    multipliers = jnp.where(mask, final.z * qp.row_scale * qp.cost_scale, 0.0)
     return QPSolution(
         solution=final.x,
         multipliers=multipliers,

@@ -22,7 +22,7 @@ def sweeps_dir(start: str | os.PathLike | None = None) -> Path:
     if os.environ.get("LPJAX_SWEEPS"):
         return Path(os.environ["LPJAX_SWEEPS"])
     here = Path(start or os.getcwd()).resolve()
-    for folder in (here, *here.parents, Path(__file__).resolve().parent.parent):
+    for folder in (here, *here.parents, Path(__file__).resolve().parents[2]):
         candidate = folder / "sweeps"
         if (candidate / "README.md").is_file():
             return candidate

@@ -1,7 +1,7 @@
 """``python -m lpjax.sweep``: plan a grid of configs, execute it in static groups, store chunks
 crash-safely, tabulate (runs, summary, Wilson intervals), merge shards, report why runs ended.
 
-The names of :mod:`lpjax.sweep.execute` are reachable here too (the module this package replaced).
+The names of :mod:`lpjax.sweep.executor` are reachable here too (the module this package replaced).
 """
 
 
@@ -13,7 +13,7 @@ def __getattr__(name: str):
 
     if name.startswith("__") or name in {m.name for m in pkgutil.iter_modules(__path__)}:
         raise AttributeError(name)
-    value = getattr(importlib.import_module("lpjax.sweep.execute"), name, _MISSING)
+    value = getattr(importlib.import_module("lpjax.sweep.executor"), name, _MISSING)
     if value is _MISSING:
         raise AttributeError(f"module 'lpjax.sweep' has no attribute {name!r}")
     return value

@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     except MergeError as error:
         print(f"lpjax.merge: error: {error}", file=sys.stderr)
         return 2
-    from lpjax.sweep.execute import failure_lines, format_summary
+    from lpjax.sweep.executor import failure_lines, format_summary
 
     print(format_summary(result["summary"]))
     print(f"\n{len(result['runs'])} runs from {len(args.shards)} shard(s); results in {args.out}")

@@ -310,7 +310,7 @@ class Results:
 
 
 def records_from_sweep(record: dict) -> Records:
-    """:class:`Records` from one group's record of :func:`lpjax.sweep.execute.record_runs` (with its rows)."""
+    """:class:`Records` from one group's record of :func:`lpjax.sweep.executor.record_runs` (with its rows)."""
     from lpjax.sim.metrics import STATUS_NAMES
     from lpjax.sweep.report import robot_names
 

@@ -89,13 +89,14 @@ def _drop(config: dict, dotted: str) -> None:
 
 def code_hash() -> str:
     """sha256 over the lpjax package's Python sources: results of other code are not mixed in."""
-    package = os.path.dirname(os.path.abspath(__file__))
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # lpjax/, all its subpackages
     digest = hashlib.sha256()
-    for name in sorted(os.listdir(package)):
-        if name.endswith(".py"):
-            digest.update(name.encode())
-            with open(os.path.join(package, name), "rb") as handle:
-                digest.update(handle.read())
+    sources = sorted(os.path.relpath(os.path.join(folder, name), package)
+                     for folder, _, names in os.walk(package) for name in names if name.endswith(".py"))
+    for name in sources:
+        digest.update(name.replace(os.sep, "/").encode())
+        with open(os.path.join(package, name), "rb") as handle:
+            digest.update(handle.read())
     return digest.hexdigest()
 
 

@@ -148,7 +148,7 @@ def test_a_run_without_a_plan_is_a_planning_failure_and_nobody_moves():
 
 
 def test_mpnet_sweep_plans_each_run_on_the_host_and_reports_planning(tmp_path):
-    from lpjax.sweep.execute import GridPoint, execute
+    from lpjax.sweep.executor import GridPoint, execute
 
     result = execute([GridPoint(["controller=mpnet", "scenario=intersection", "mc.runs=3", "mc.chunk=2",
                                  "sim.steps=30", f"hydra.run.dir={tmp_path}"], {})], quiet=True)

@@ -70,7 +70,7 @@ def test_recorded_groups_get_one_panel_each_with_their_own_scenario(tmp_path):
     import numpy as np
     from PIL import Image
 
-    from lpjax.sweep.execute import GridPoint, execute
+    from lpjax.sweep.executor import GridPoint, execute
 
     result = execute([GridPoint(["scenario=doorway", "sim.steps=5", "mc.runs=1", "record=[0,1]",
                                  f"hydra.run.dir={tmp_path / 'one'}"], {})], quiet=True)

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 
 from lpjax.engine import batching
 from lpjax.config import schema
-from lpjax.sweep import execute as sweep
+from lpjax.sweep import executor as sweep
 
 # (command line, key the message must name, value text the message must show)
 INVALID = [

@@ -10,7 +10,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 
 from lpjax.sweep import merge
-from lpjax.sweep import execute as sweep
+from lpjax.sweep import executor as sweep
 
 BASE = ["scenario=forest", "sim.steps=20", "mc.init_noise=0.1"]  # the jitter makes runs differ
 KEY = ["run", "seed", "nominal"]

@@ -84,7 +84,7 @@ def test_early_exit_equals_the_fixed_length_scan():
 
 
 def test_dynamic_key_sweep_traces_once_and_static_groups_once_each(tmp_path):
-    from lpjax.sweep.execute import execute, expand_overrides
+    from lpjax.sweep.executor import execute, expand_overrides
 
     _, points = expand_overrides(["liveness.thresh=0.1,0.3,0.5", "cbf.delta=0.1,0.12", "sim.steps=5",
                                   "mc.runs=3", "mc.chunk=8"])

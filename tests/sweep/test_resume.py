@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
 
-from lpjax.sweep import execute as sweep
+from lpjax.sweep import executor as sweep
 
 RUNS, CHUNK = 95, 4  # 96 runs in 24 chunks: a kill lands mid-sweep
 TOTAL_CHUNKS = 24
