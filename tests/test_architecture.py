@@ -83,10 +83,10 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_rollout_names_no_control_method():
     """The rollout is blind to methods: no registered method name (nor a baseline's) appears in
-    lpjax/rollout.py, code, strings or comments."""
+    lpjax/sim/rollout.py, code, strings or comments."""
     from lpjax.controllers import METHODS
 
-    text = (PACKAGE / "rollout.py").read_text().lower()
+    text = (PACKAGE / "sim" / "rollout.py").read_text().lower()
     names = set(METHODS) | {"mpc", "rvo2", "orca", "mpnet", "livepoint", "lol", "single"}
     found = sorted(n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n)}(?![a-z0-9])", text))
     assert not found, found
