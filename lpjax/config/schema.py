@@ -727,7 +727,8 @@ def validate(cfg) -> None:
     """Check a composed config (DictConfig or dict, without ``hydra``) against the schema.
 
     Unknown keys, wrong types, out-of-range values and inconsistent structure (goals vs starts,
-    radii vs centres, ``record`` vs ``mc.runs``) raise :class:`ConfigError` with one line.
+    radii vs centres, ``record`` vs ``mc.runs``) raise :class:`ConfigError` with one line: first every
+    key on its own, then the rules across keys (:func:`check_rules`).
     """
     if OmegaConf.is_config(cfg):
         try:
@@ -738,6 +739,18 @@ def validate(cfg) -> None:
         data = cfg
     data = {k: v for k, v in data.items() if k != "hydra"}
     _check_node(data, "")
+    check_rules(data)
+
+
+def check_rules(data: dict) -> None:
+    """The rules across keys of a composed config (plain dicts, every key already checked on its own by
+    :func:`validate`): structure, the control method's combinations, the barrier's, the liveness
+    step's and the sensor's. The method is asked, never named: its capability flags and its own
+    ``validate`` hook (:class:`lpjax.controllers.base.Controller`). Raises :class:`ConfigError`."""
+    # lpjax.controllers' modules import JAX: asked here, when a config is validated, so that the
+    # config layer itself stays light (--help, the -m parent process)
+    from lpjax import controllers
+
     # structure across keys
     starts, goals = data["scenario"]["starts"], data["scenario"]["goals"]
     if len(goals) != len(starts) or len(goals[0]) != len(starts[0]):
@@ -747,27 +760,30 @@ def validate(cfg) -> None:
     if isinstance(radii, list) and len(radii) != len(centers):
         raise ConfigError(error_line("scenario.obstacles.radii", radii, f"one radius per centre ({len(centers)})"))
     replayed, method = data["controller"]["replayed_robot"], data["controller"]["method"]
+    controller = controllers.get(method)
     if replayed >= len(starts):
         raise ConfigError(error_line("controller.replayed_robot", replayed,
                                      f"-1 or a robot index in [0, {len(starts)}) (scenario.starts)"))
     if replayed >= 0 and len(starts) < 2:
         raise ConfigError(error_line("controller.replayed_robot", replayed,
                                      "-1 with one robot (a replay needs another robot to control)"))
-    if replayed >= 0 and method != "single":
-        raise ConfigError(error_line("controller.replayed_robot", replayed,
-                                     f"-1 with controller.method={method} (a replay needs method single)"))
-    if replayed < 0 and method == "single":
-        raise ConfigError(error_line("controller.replayed_robot", replayed,
-                                     f"a robot index in [0, {len(starts)}) with controller.method=single"))
-    if data["controller"]["liveness"] and method != "livepoint":
-        raise ConfigError(error_line("controller.liveness", True,
-                                     f"false with controller.method={method} (only livepoint has a liveness step)"))
+    if replayed >= 0 and not controller.replays_robot:
+        raise ConfigError(error_line("controller.replayed_robot", replayed, f"-1 with controller.method={method} "
+                                     f"(a replay needs method {_methods_where(lambda c: c.replays_robot)})"))
+    controller.validate(data)  # the method's own rules
+    # the liveness step, and its keys, only where a method has that step and it is switched on
+    has_step = controller.liveness_step == "optional"
+    step_on = has_step and data["controller"]["liveness"]
+    if data["controller"]["liveness"] and not has_step:
+        raise ConfigError(error_line("controller.liveness", True, f"false with controller.method={method} "
+                                     f"(only {_methods_with_liveness_step()} has a liveness step)"))
     off_plane = [name for name in ("starts", "goals") if any(len(p) == 3 and p[2] != 0 for p in data["scenario"][name])]
     if off_plane and data["fidelity"]["planar_clamp"]:
         raise ConfigError(error_line("fidelity.planar_clamp", True, f"false with scenario={data['scenario']['name']} "
                                      f"(its scenario.{off_plane[0]} leave the plane z = 0 the clamp holds)"))
-    if off_plane and method not in PLANE_FREE_METHODS:
-        raise ConfigError(error_line("controller.method", method, f"one of [{', '.join(PLANE_FREE_METHODS)}] with "
+    if off_plane and controller.planar_only:
+        plane_free = _methods_where(lambda c: not c.planar_only)
+        raise ConfigError(error_line("controller.method", method, f"one of [{plane_free}] with "
                                      f"scenario={data['scenario']['name']} (its scenario.{off_plane[0]} leave the "
                                      f"plane z = 0; {method} plans in that plane)"))
     cbf = data["cbf"]
@@ -787,15 +803,14 @@ def validate(cfg) -> None:
             raise ConfigError(error_line(f"cbf.{name}", cbf[name],
                                          f"{default} with cbf.barrier={cbf['barrier']} (a choice of cbf.barrier=multi's rows)"))
     liveness = data["liveness"]
-    if liveness["hold"] != "none" and not (data["controller"]["liveness"] and method == "livepoint"):
-        without = (f"controller.method={method}" if method != "livepoint" else "controller.liveness=false")
-        raise ConfigError(error_line("liveness.hold", liveness["hold"],
-                                     f"none with {without} (only livepoint's liveness step holds a yield)"))
+    without = f"controller.method={method}" if not has_step else "controller.liveness=false"
+    if liveness["hold"] != "none" and not step_on:
+        raise ConfigError(error_line("liveness.hold", liveness["hold"], f"none with {without} (only "
+                                     f"{_methods_with_liveness_step()}'s liveness step holds a yield)"))
     if liveness["rule"] != "pairwise":
-        if not (data["controller"]["liveness"] and method == "livepoint"):
-            without = (f"controller.method={method}" if method != "livepoint" else "controller.liveness=false")
-            raise ConfigError(error_line("liveness.rule", liveness["rule"],
-                                         f"pairwise with {without} (only livepoint has a liveness step)"))
+        if not step_on:
+            raise ConfigError(error_line("liveness.rule", liveness["rule"], f"pairwise with {without} (only "
+                                         f"{_methods_with_liveness_step()} has a liveness step)"))
         for other, value, needed, why in (
                 ("liveness.hold", liveness["hold"], "none", "the set rule projects afresh each step"),
                 ("fidelity.perturbation", data["fidelity"]["perturbation"], "speed_reference",
@@ -810,15 +825,28 @@ def validate(cfg) -> None:
         raise ConfigError(error_line("liveness.release_thresh", liveness["release_thresh"],
                                      f">= liveness.thresh={liveness['thresh']:g} with liveness.hold=angle "
                                      "(the release is the detection's hysteresis)"))
-    _check_sensor(data)
+    _check_sensor(data, controller)
     runs = data["mc"]["runs"]
     if any(r > runs for r in data["record"]):
         raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))
 
 
-def _check_sensor(data) -> None:
-    """The sensor's combinations (lpjax.sensing.sensors): imperfections only on the ray sensors, a point-cloud
-    CBF controller for them, no sphere-grid margin, no gradient mode."""
+def _methods_where(capable: Callable[[Any], bool]) -> str:
+    """The registered methods whose controller is ``capable`` (a predicate on it), comma-separated, in
+    the registry's order: what a rule's message offers instead of the method it refused."""
+    from lpjax import controllers  # imports JAX: only when a rule refuses a config (see check_rules)
+
+    return ", ".join(name for name in controllers.names() if capable(controllers.get(name)))
+
+
+def _methods_with_liveness_step() -> str:
+    return _methods_where(lambda c: c.liveness_step == "optional")
+
+
+def _check_sensor(data, controller) -> None:
+    """The sensor's combinations (lpjax.sensing.sensors): imperfections only on the ray sensors, a controller
+    that reads the point cloud for them (``controller``: the config's method), no sphere-grid margin, no
+    gradient mode."""
     sensor, method = data["sensor"], data["controller"]["method"]
     model = sensor["model"]
     if model == "exact":
@@ -828,12 +856,11 @@ def _check_sensor(data) -> None:
                                              f"{shown} with sensor.model=exact (range noise, dropout and a range "
                                              "limit are the ray sensors': sensor=lidar or sensor=depth_camera)"))
     else:
-        from lpjax import controllers
-
-        if not controllers.get(method).reads_barrier_derivatives:
+        if not controller.reads_point_cloud:
+            readers = _methods_where(lambda c: c.reads_point_cloud)
             raise ConfigError(error_line("sensor.model", model, f"exact with controller.method={method} (it plans "
                                          "from the true obstacles, not a point cloud; a ray sensor feeds the "
-                                         "point-cloud CBF controllers: livepoint, lol, single)"))
+                                         f"point-cloud CBF controllers: {readers})"))
         if data["cbf"]["sampling_margin"] != "none":
             raise ConfigError(error_line("cbf.sampling_margin", data["cbf"]["sampling_margin"],
                                          f"none with sensor.model={model} (cover is the sampled spheres' margin)"))
@@ -842,9 +869,6 @@ def _check_sensor(data) -> None:
                                      + (f" and sensor.delay={sensor['delay']}" if sensor["delay"] else "")
                                      + " (the gradient mode's fading is the exact, undelayed sensor's)"))
 
-
-#: The methods that fly in 3-D (ORCA, MPC-CBF and MPNet plan in the plane z = 0).
-PLANE_FREE_METHODS = ("livepoint", "lol", "single")
 
 #: The scenario keys only a scenario family reads (each None unless scenario.family is set).
 FAMILY_KEYS = ("count", "extent", "gap", "obstacle_count")

@@ -18,14 +18,41 @@ A method is a :class:`Controller`: a frozen bundle of pure functions, registered
    ``substep_filter`` after every sub-step where a method asks for one (the released code's
    velocity-state liveness perturbation).
 
-Host-side hooks run before anything is traced: ``scenario_setup(cfg, scenario)`` adds the method's
-own view of the scenario (ORCA's polygons, the MPC's discs), ``host_inputs(cfg, scenario)`` returns
-a per-chunk function that computes :class:`lpjax.sim.types.RunInputs` (MPNet's plans), and
-``prepare(positions, scenario, params, config, inputs, rollout)`` fills a run's inputs inside the
-program (the Single baseline's replayed trajectory, from the same run under LoL).
+The method's own data sits in generic slots of the shared pytrees, filled from its hooks by
+:mod:`lpjax.sim.from_config` (which names no method):
 
-The rollout never asks which method it runs: a new method is a new module with one
-:class:`Controller`, a line in the registry and a YAML file in ``conf/controller/``.
+- ``static_config(cfg) -> hashable`` (a frozen dataclass, or ``()``): ``SimConfig.method_config``,
+  what selects code paths or shapes (ORCA's neighbour slots, the MPC's horizon); each distinct value
+  compiles its own program;
+- ``dynamic_params(cfg, dtype) -> pytree of arrays`` (or ``()``): ``SimParams.method_params``,
+  traced, so a sweep over them shares one program (RVO2's agent parameters, the MPC's weights,
+  MPNet's lookahead);
+- ``scenario_setup(cfg, scenario, centers, radii, dtype) -> pytree`` (or ``()``): ``Scenario.method``,
+  the method's own view of the static spheres (ORCA's polygons, the MPC's discs);
+- ``host_inputs(cfg, scenario, centers, radii)``: a per-chunk function on the host that computes
+  :class:`lpjax.sim.types.RunInputs` (MPNet's plans, in ``RunInputs.method``), and
+  ``prepare(positions, scenario, params, config, inputs, rollout)``, which fills a run's inputs
+  inside the program (the Single baseline's replayed trajectory, from the same run under LoL).
+
+Validation asks the method too (:func:`lpjax.config.schema.validate` names no method):
+``validate(data) -> None`` raises :class:`lpjax.config.schema.ConfigError` (one line) for a
+combination of keys the method refuses, and the capability flags (``planar_only``,
+``reads_point_cloud``, ``point_cloud_cbf``, ``liveness_step``, ``replays_robot``) drive the shared
+rules and what :mod:`lpjax.sweep.report` says about the runs.
+
+Adding a controller touches these files and no other:
+
+1. ``lpjax/controllers/<name>.py``: ``CONTROLLER = Controller(name="<name>", command=..., ...)`` with
+   the hooks and flags it needs (its static config and parameter subtrees defined there too);
+2. ``lpjax/controllers/__init__.py``: ``"<name>": "<name>"`` in :data:`lpjax.controllers.MODULES`
+   (which makes it a valid ``controller.method``), or :func:`lpjax.controllers.register` at run time;
+3. ``conf/controller/<name>.yaml``: ``controller.name`` and ``controller.method: <name>``;
+4. only if it has configuration keys of its own: their declarations in
+   ``lpjax/config/schema.py`` (the table of every key), read by its ``static_config`` /
+   ``dynamic_params`` hooks.
+
+The rollout, the shared types, the schema's rules and the report stay as they are
+(tests/controllers/test_new_controller.py defines one in a test).
 """
 
 from __future__ import annotations
@@ -111,15 +138,62 @@ def no_carry(config, dtype) -> Any:
     return ()
 
 
+def no_config(cfg) -> tuple:
+    """The static config subtree of a method without static settings of its own."""
+    return ()
+
+
+def no_params(cfg, dtype) -> tuple:
+    """The dynamic parameter subtree of a method without parameters of its own."""
+    return ()
+
+
+def no_scenario_data(cfg, scenario, centers, radii, dtype) -> tuple:
+    """The scenario data of a method that reads the shared scenario only."""
+    return ()
+
+
+def no_rules(data: dict) -> None:
+    """The validate hook of a method that refuses no combination of keys."""
+    return None
+
+
+#: ``Controller.liveness_step``'s values (see :class:`Controller`).
+LIVENESS_STEPS = ("none", "optional", "removed")
+
+
 @dataclasses.dataclass(frozen=True)
 class Controller:
     """A control method (see the module docstring for when each function is called).
 
-    ``reads_barrier_derivatives``: the method's command uses the barrier's gradient and Hessian, so
-    perception computes them as ``fidelity.derivatives`` says (else only h and the clearance, for
-    the metrics, from the nearest point). ``init(config, dtype)``: the controller carry of all robots
-    (leading axis k). ``joint_init(config, dtype)``: the joint stage's run-level carry (one for the
-    run, not per robot).
+    Hooks: ``command`` (required), ``joint``, ``init(config, dtype)`` (the controller carry of all
+    robots, leading axis k), ``joint_init(config, dtype)`` (the joint stage's run-level carry, one
+    for the run, not per robot), ``substep_filter``, ``prepare``, ``host_inputs``; and the method's
+    data: ``static_config(cfg)`` -> ``SimConfig.method_config`` (hashable), ``dynamic_params(cfg,
+    dtype)`` -> ``SimParams.method_params`` (arrays), ``scenario_setup(cfg, scenario, centers (M, 3),
+    radii (M,) [m], dtype)`` -> ``Scenario.method``; ``validate(data)``: raises
+    :class:`lpjax.config.schema.ConfigError` with one line for a combination the method refuses
+    (``data``: the composed config as plain dicts, every key already checked on its own).
+
+    Capabilities (static; read by perception, validation and the report, never by the method name):
+
+    - ``reads_barrier_derivatives``: the command uses the barrier's gradient and Hessian, so
+      perception computes them as ``fidelity.derivatives`` says (else only h and the clearance, for
+      the metrics, from the nearest point);
+    - ``reads_point_cloud``: the command sees the obstacles only through the sensed point cloud, so
+      a ray sensor (``sensor=lidar|depth_camera``) can feed it; a method without it plans from the
+      true obstacles and flies with ``sensor=exact`` only;
+    - ``point_cloud_cbf``: its safety is the point-cloud barrier h = min |q - p|^2 - delta^2
+      (``cbf.*``): the report sets contacts against ``cbf.delta``;
+    - ``planar_only``: it plans in the plane z = 0 (ORCA, MPC-CBF, MPNet), so a scenario whose
+      starts or goals leave it is refused;
+    - ``liveness_step``: ``"optional"``: it has LivePoint's liveness step, on while
+      ``controller.liveness`` (the only methods where ``controller.liveness``, ``liveness.hold`` and
+      ``liveness.rule`` may be set); ``"removed"``: it is LivePoint's controller with the step taken
+      out (the paper's LoL ablation; the report says so beside robot-robot contacts); ``"none"``;
+    - ``replays_robot``: ``controller.replayed_robot`` may name a robot that replays a recorded
+      trajectory (Single; the rollout treats that robot as scripted);
+    - ``host_plans`` (from ``host_inputs``): it needs host-side plans before the rollout.
     """
 
     name: str
@@ -127,12 +201,30 @@ class Controller:
     joint: Callable[..., Plan] = no_plan
     init: Callable[..., Any] = no_carry
     joint_init: Callable[..., Any] = no_carry
+    static_config: Callable[[Any], Any] = no_config
+    dynamic_params: Callable[[Any, Any], Any] = no_params
+    scenario_setup: Callable[..., Any] = no_scenario_data
+    validate: Callable[[dict], None] = no_rules
     reads_barrier_derivatives: bool = False
+    reads_point_cloud: bool = False
+    point_cloud_cbf: bool = False
+    planar_only: bool = False
+    liveness_step: str = "none"
+    replays_robot: bool = False
     substep_filter: Callable[..., Callable[[QuadState], QuadState] | None] | None = None
     prepare: Callable[..., Any] | None = None
-    scenario_setup: Callable[..., Any] | None = None
     host_inputs: Callable[..., Any] | None = None
     doc: str = ""
+
+    def __post_init__(self):
+        if self.liveness_step not in LIVENESS_STEPS:
+            raise ValueError(f"Controller {self.name!r}: liveness_step {self.liveness_step!r} is not one of "
+                             f"{LIVENESS_STEPS}")
+
+    @property
+    def host_plans(self) -> bool:
+        """Whether the method needs host-side plans (its ``host_inputs``) before the rollout."""
+        return self.host_inputs is not None
 
     def perception_derivatives(self, config) -> str:
         """How perception differentiates the barrier for this method under ``config``."""

@@ -310,5 +310,5 @@ def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimCo
 
 CONTROLLER = Controller(
     name="livepoint", command=command, joint=joint, joint_init=joint_init, reads_barrier_derivatives=True,
-    substep_filter=substep_filter,
+    reads_point_cloud=True, point_cloud_cbf=True, liveness_step="optional", substep_filter=substep_filter,
     doc="point-cloud CBF-QP with the liveness step (LivePoint)")

@@ -8,4 +8,4 @@ import dataclasses
 from lpjax.controllers import livepoint
 
 CONTROLLER = dataclasses.replace(livepoint.CONTROLLER, name="lol", joint=livepoint.joint_without_liveness,
-                                 substep_filter=None, doc="LivePoint without liveness (LoL)")
+                                 substep_filter=None, liveness_step="removed", doc="LivePoint without liveness (LoL)")

@@ -1,12 +1,19 @@
 """MPNet (Qureshi et al., T-RO 2020; :mod:`lpjax.baselines.mpnet`): each robot's path is planned on
 the host before the rollout (:func:`host_inputs`: bidirectional neural growth, lazy contraction,
 replanning; the other robots as static discs at their starts) and flown by pure pursuit through
-the nominal LQR. A run with a robot that has no path ends at step 0 as ``planning_failure``."""
+the nominal LQR. A run with a robot that has no path ends at step 0 as ``planning_failure``.
+
+Its data (``mpnet.*``): :class:`PursuitParams` (the lookahead; ``SimParams.method_params``) and
+each run's :class:`PlannedPaths` (``RunInputs.method``); the planner's own settings are read on the
+host by :func:`host_inputs`. It plans in the plane z = 0."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax.numpy as jnp
 import numpy as np
+from jax import Array
 
 from lpjax.baselines.mpnet.reference import path_tracking_reference
 from lpjax.controllers.base import Command, Controller, RobotView
@@ -14,12 +21,31 @@ from lpjax.dynamics.nominal import nominal_force
 from lpjax.sim.types import RunInputs
 
 
+class PursuitParams(NamedTuple):
+    """MPNet's dynamic parameters: ``lookahead`` () [m], the pure-pursuit lookahead along the path
+    (``mpnet.lookahead``)."""
+
+    lookahead: Array
+
+
+class PlannedPaths(NamedTuple):
+    """One run's planned paths, padded: ``states`` (k, P, 3) [m] and ``mask`` (k, P) bool (a robot
+    without a path has ``RunInputs.planned`` False)."""
+
+    states: Array
+    mask: Array
+
+
+def dynamic_params(cfg, dtype) -> PursuitParams:
+    return PursuitParams(lookahead=jnp.asarray(float(cfg.mpnet.lookahead), dtype))
+
+
 def command(view: RobotView, seen, plan, carry, scenario, params, config, inputs: RunInputs) -> Command:
     """The nominal LQR toward the path: its closest point, the pure-pursuit velocity along it."""
-    robot, state = view.robot, view.state
+    robot, state, paths = view.robot, view.state, inputs.method
     on_path, path_velocity = path_tracking_reference(
-        state.position, inputs.path_states[robot], inputs.path_mask[robot], params.preferred_speed,
-        params.taper_distance, params.path_lookahead)
+        state.position, paths.states[robot], paths.mask[robot], params.preferred_speed,
+        params.taper_distance, params.method_params.lookahead)
     force = nominal_force(state.position, state.velocity, on_path, path_velocity, jnp.zeros_like(on_path),
                           params.nominal_gains, params.plant.mass, params.plant.gravity)
     return Command(force, jnp.asarray(False), jnp.asarray(True), carry)
@@ -56,11 +82,11 @@ def host_inputs(cfg, scenario, centers: np.ndarray, radii: np.ndarray):
         stats["failed"] += int((~plans.planned).sum())
         runs, k = plans.planned.shape
         no_replay = np.zeros((runs, 1, k, 3), dtype)
-        return RunInputs(plans.states.astype(dtype), plans.mask, plans.planned, no_replay, no_replay)
+        return RunInputs(plans.planned, no_replay, no_replay, PlannedPaths(plans.states.astype(dtype), plans.mask))
 
     plan.stats = stats
     return plan
 
 
-CONTROLLER = Controller(name="mpnet", command=command, host_inputs=host_inputs,
-                        doc="MPNet paths planned at t = 0, flown by pure pursuit")
+CONTROLLER = Controller(name="mpnet", command=command, dynamic_params=dynamic_params, host_inputs=host_inputs,
+                        planar_only=True, doc="MPNet paths planned at t = 0, flown by pure pursuit")

@@ -4,13 +4,15 @@ pre-programmed moving sphere that replays its own trajectory from the same run u
 
 The rollout treats the replayed robot as scripted (``SimConfig.replayed_robot``): it is not
 controlled, not scored for arrival or speed, and its state after each step is the recording's.
-This module only fills the recording in (:func:`prepare`).
+This module only fills the recording in (:func:`prepare`) and requires a replayed robot
+(:func:`validate`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+from lpjax.config.schema import ConfigError, error_line
 from lpjax.controllers import lol
 from lpjax.sim.types import RunInputs, SimConfig
 
@@ -29,5 +31,17 @@ def prepare(positions, scenario, params, config: SimConfig, inputs: RunInputs, r
     return inputs._replace(replay_position=source.position, replay_velocity=source.velocity)
 
 
-CONTROLLER = dataclasses.replace(lol.CONTROLLER, name="single", prepare=prepare,
+def validate(data: dict) -> None:
+    """Single needs a replayed robot (``controller.replayed_robot`` >= 0)."""
+    replayed, robots = data["controller"]["replayed_robot"], len(data["scenario"]["starts"])
+    if replayed < 0:
+        raise ConfigError(error_line("controller.replayed_robot", replayed,
+                                     f"a robot index in [0, {robots}) with controller.method=single"))
+
+
+# LoL's controller and flags, with the replay; liveness_step "none", not LoL's "removed": the
+# report's note on LoL's ablation (a robot-robot contact without the liveness step) is not about
+# Single, where one robot of the pair is scripted.
+CONTROLLER = dataclasses.replace(lol.CONTROLLER, name="single", prepare=prepare, validate=validate,
+                                 replays_robot=True, liveness_step="none",
                                  doc="one robot replays its LoL trajectory, the other flies LoL (Single)")

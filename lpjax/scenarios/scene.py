@@ -28,9 +28,9 @@ class Scenario(NamedTuple):
     starts, goals (k, 3) [m]; static_cloud: the sampled static obstacles (Ns points);
     robot_sphere_unit (M, 3): unit-sphere sample pattern of a robot's cloud, scaled by the robot
     radius; region_lower, region_upper (3,) [m]: the constrained region (an axis-aligned box,
-    +-inf for an unbounded axis) where speed metrics are taken; orca_obstacles: the static
-    spheres as RVO2 polygon obstacles, only for ``controller=orca`` (else None); mpc_obstacles:
-    the static spheres as the MPC-CBF's discs, only for ``controller=mpc_cbf`` (else None).
+    +-inf for an unbounded axis) where speed metrics are taken; method: the control method's own
+    view of the scenario, from its ``Controller.scenario_setup`` hook (ORCA's polygons, the MPC's
+    discs; ``()`` for a method that reads only the shared fields).
     """
 
     starts: Array
@@ -39,8 +39,7 @@ class Scenario(NamedTuple):
     robot_sphere_unit: Array
     region_lower: Array
     region_upper: Array
-    orca_obstacles: Any = None  # lpjax.baselines.orca.Obstacles of the static spheres (controller=orca)
-    mpc_obstacles: Any = None  # lpjax.baselines.mpc_cbf.DiscObstacles of the static spheres (controller=mpc_cbf)
+    method: Any = ()  # the method's pytree (lpjax.controllers.base.Controller.scenario_setup)
     static_sphere_centers: Any = None  # (S, 3): the static spheres when they share one radius (else None)
     static_sphere_radius: Any = None  # (): that radius; static_cloud is then sphere-major on robot_sphere_unit
     # (): lower bound of cos(angle) from any direction to its nearest robot_sphere_unit direction

@@ -1,6 +1,9 @@
 """From a composed Hydra config to the simulator's pytrees: static vs dynamic, and validation.
 
-The keys, their types and ranges are :mod:`lpjax.config.schema`'s. ``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
+The keys, their types and ranges are :mod:`lpjax.config.schema`'s. The method's own subtrees (its
+static config, dynamic parameters, scenario data and host-side inputs) come from its controller's
+hooks (:class:`lpjax.controllers.base.Controller`): nothing here names a method.
+``DYNAMIC_KEYS`` are the dotted keys that only change traced arrays (initial conditions or
 :class:`~lpjax.sim.types.SimParams`): grid points that differ only in them share one compiled
 program. Every other key is static: each distinct combination is its own group, compiled once.
 """
@@ -64,15 +67,18 @@ def scenario_from_config(cfg: DictConfig) -> Scenario:
         )
     except ValueError as error:
         raise ConfigError(str(error)) from None
+    sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
     if sensor_config(cfg).casts_rays:  # a ray sensor casts against the spheres themselves
-        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
         scenario = scenario._replace(sensor_spheres=(jnp.asarray(sphere_centers, dtype_of(cfg)),
                                                      jnp.asarray(sphere_radii, dtype_of(cfg))))
-    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
-    if controller.scenario_setup is not None:  # the method's own view of the scenario (polygons, discs)
-        sphere_centers, sphere_radii = obstacle_spheres(centers, radii)
-        scenario = controller.scenario_setup(cfg, scenario, sphere_centers, sphere_radii, dtype_of(cfg))
-    return scenario
+    # the method's own view of the scenario (ORCA's polygons, the MPC's discs; () for most)
+    return scenario._replace(method=controller_of(cfg).scenario_setup(cfg, scenario, sphere_centers, sphere_radii,
+                                                                      dtype_of(cfg)))
+
+
+def controller_of(cfg: DictConfig) -> controllers.Controller:
+    """The controller of a composed config (``controller.method``)."""
+    return controllers.get(str(cfg.controller.method))
 
 
 def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
@@ -98,9 +104,8 @@ def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
         stop_at_collision=bool(cfg.fidelity.stop_at_collision),
         nearest=str(cfg.sim.get("nearest", "matmul")),
         early_exit=bool(cfg.sim.get("early_exit", True)),
-        method=str(cfg.controller.get("method", "livepoint")),
-        orca_max_neighbors=int(cfg.orca.max_neighbors),
-        mpc=mpc_config(cfg),
+        method=str(cfg.controller.method),
+        method_config=controller_of(cfg).static_config(cfg),
         replayed_robot=int(cfg.controller.get("replayed_robot", -1)),
         barrier=str(cfg.cbf.barrier),
         neighbor_motion=str(cfg.cbf.neighbor_motion),
@@ -120,27 +125,6 @@ def sensor_config(cfg: DictConfig) -> SensorConfig:
     return SensorConfig(model=str(s.model), horizontal_beams=int(s.horizontal_beams), channels=int(s.channels),
                         vertical_fov=float(s.vertical_fov), width=int(s.width), height=int(s.height),
                         fov=float(s.fov), delay=int(s.delay))
-
-
-def mpc_config(cfg: DictConfig):
-    """The MPC-CBF's static settings (horizon, iteration counts)."""
-    from lpjax.baselines.mpc_cbf import MPCConfig
-
-    m = cfg.mpc
-    return MPCConfig(horizon=int(m.horizon), sqp_iterations=int(m.sqp_iterations), qp_iterations=int(m.qp_iterations))
-
-
-def mpc_params(cfg: DictConfig, dtype):
-    """The MPC-CBF's dynamic parameters (``controller=mpc_cbf``; built for every config: a few scalars).
-    The robot and the other robots are discs of ``sensor.robot_radius``."""
-    from lpjax.baselines.mpc_cbf import make_mpc_params
-
-    m = cfg.mpc
-    return make_mpc_params(dt=float(m.dt), gamma=float(m.gamma), state_weight=float(m.state_weight),
-                           terminal_weight=float(m.terminal_weight), input_weight=float(m.input_weight),
-                           max_acceleration=float(m.max_acceleration), max_speed=float(m.max_speed),
-                           robot_radius=float(cfg.sensor.robot_radius), other_radius=float(cfg.sensor.robot_radius),
-                           slack_linear=float(m.slack_linear), slack_quadratic=float(m.slack_quadratic), dtype=dtype)
 
 
 def sim_params_from_config(cfg: DictConfig) -> SimParams:
@@ -180,33 +164,21 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         collision_distance=scalar(cfg.metrics.collision_distance),
         robot_radius=scalar(cfg.sensor.robot_radius),
         contact_tolerance=scalar(cfg.metrics.contact_tolerance),
-        orca=orca_params(cfg, dtype),
-        mpc=mpc_params(cfg, dtype),
-        path_lookahead=scalar(cfg.mpnet.lookahead),
         liveness_temperature=scalar(cfg.sensitivity.liveness_temperature),
         fade_time=scalar(cfg.sensitivity.fade_time),
         sensor=SensorParams(noise=scalar(cfg.sensor.noise), dropout=scalar(cfg.sensor.dropout),
                             range=scalar(cfg.sensor.range)),
+        method_params=controller_of(cfg).dynamic_params(cfg, dtype),
     )
-
-
-def orca_params(cfg: DictConfig, dtype):
-    """RVO2's agent parameters for ``controller=orca`` (built for every config: they are a few scalars)."""
-    from lpjax.baselines.orca import make_params
-
-    o = cfg.orca
-    return make_params(len(cfg.scenario.starts), radius=float(o.radius), max_speed=float(o.max_speed),
-                       neighbor_dist=float(o.neighbor_dist), time_horizon=float(o.time_horizon),
-                       time_step=float(cfg.sim.control_dt), time_horizon_obst=float(o.time_horizon_obst), dtype=dtype)
 
 
 def run_inputs_from_config(cfg: DictConfig, scenario: Scenario):
     """The host-side per-chunk inputs a controller needs before its rollout, or None: a callable
     (seeds, noises, nominal) -> :class:`~lpjax.sim.types.RunInputs` from the controller's
-    ``host_inputs`` hook (``controller=mpnet``: every robot of every run planned with MPNet), with a
+    ``host_inputs`` hook (MPNet's: every robot of every run planned), with a
     ``stats`` dict of what it did (reported in ``meta.json``)."""
-    controller = controllers.get(str(cfg.controller.get("method", "livepoint")))
-    if controller.host_inputs is None:
+    controller = controller_of(cfg)
+    if not controller.host_plans:
         return None
     centers, radii = scenario_spheres(cfg)
     return controller.host_inputs(cfg, scenario, centers, radii)

@@ -146,7 +146,7 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     if inputs is None:
         inputs = empty_inputs(carry.states.position)
     # a run with a robot that has no planned path fails before it moves
-    planning_failed = ~jnp.all(inputs.path_planned) & running
+    planning_failed = ~jnp.all(inputs.planned) & running
     running = running & ~planning_failed
     present = ~carry.arrived
     moving = present & running

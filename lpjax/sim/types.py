@@ -4,22 +4,23 @@ traced arrays: a sweep over them never recompiles) and per-run inputs computed b
 (:class:`RunInputs`).
 
 Both hold the settings of every stage (perception, the controllers, tracking, the plant, metrics):
-one flat table that :mod:`lpjax.config` fills from the composed Hydra config, so a stage reads
-only its own fields. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`).
+one flat table that :mod:`lpjax.sim.from_config` fills from the composed Hydra config, so a stage
+reads only its own fields. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`);
+a method's own settings are its subtrees in the generic slots ``SimConfig.method_config``,
+``SimParams.method_params`` and ``RunInputs.method``, which only the method reads (nothing here
+names one).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import jax.numpy as jnp
 from jax import Array
 
 from lpjax.barriers import point_cloud as barrier_lib
 from lpjax.sensing import nearest as nearest_lib
-from lpjax.baselines import mpc_cbf as mpc_lib
-from lpjax.baselines import orca as orca_lib
 from lpjax.liveness.hold import HOLDS as LIVENESS_HOLDS
 from lpjax.liveness.robot_set import RULES as LIVENESS_RULES
 from lpjax.dynamics.nominal import NominalGains
@@ -43,8 +44,9 @@ class SimConfig:
     (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier,
     neighbor_motion, multi_count and softmin_hessian of the CBF (``cbf.*``, read by perception and
     LivePoint's command); liveness and its flags, liveness_hold, reference_trajectory, perturbation,
-    yielding_robot for LivePoint; orca_max_neighbors;
-    mpc; replayed_robot for Single, also read by the rollout as a scripted robot); force tracking
+    yielding_robot for LivePoint; ``method_config``: the method's own static subtree
+    (``Controller.static_config``, hashable; ``()`` for a method without one); replayed_robot, a
+    robot that replays a recorded trajectory, read by the rollout as a scripted robot); force tracking
     (normalize_y); ``sensor``: the sensor model and its static settings
     (:class:`lpjax.sensing.sensors.SensorConfig`); ``relax`` (``sensitivity.relax``): the gradient mode's smooth liveness threshold,
     arrival and run end (:mod:`lpjax.sim.relax`; off: the simulator as it is).
@@ -72,8 +74,7 @@ class SimConfig:
     nearest: str = "matmul"
     early_exit: bool = True
     method: str = "livepoint"
-    orca_max_neighbors: int = 10
-    mpc: mpc_lib.MPCConfig = mpc_lib.MPCConfig()
+    method_config: Any = ()
     replayed_robot: int = -1
     barrier: str = "nearest"
     neighbor_motion: str = "none"
@@ -127,6 +128,11 @@ class SimConfig:
         if self.barrier != "nearest" and self.derivatives != "analytic":
             raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
                              "is the nearest-point barrier's)")
+        try:  # the whole SimConfig is a static argument: the method's subtree must hash like the rest
+            hash(self.method_config)
+        except TypeError:
+            raise ValueError(f"SimConfig.method_config of {self.method!r}: {self.method_config!r} is not hashable "
+                             "(a frozen dataclass of Python values, or ())") from None
         if not -1 <= self.replayed_robot < self.num_robots:
             raise ValueError(f"controller.replayed_robot: {self.replayed_robot!r} is not -1 or a robot index "
                              f"in [0, {self.num_robots})")
@@ -145,12 +151,12 @@ class SimParams(NamedTuple):
     reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
     control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
     contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
-    obstacle clearance < robot_radius - tolerance); orca: RVO2's agent
-    parameters (used by ``method="orca"``); mpc: the MPC-CBF's (``method="mpc_cbf"``);
-    path_lookahead [m]: pure-pursuit lookahead along a planned path (``method="mpnet"``);
+    obstacle clearance < robot_radius - tolerance);
     liveness_temperature [rad] and fade_time [s]: the relaxations' (``SimConfig.relax``,
     :mod:`lpjax.sim.relax`; unused without it); sensor: the ray sensors' noise, dropout and range
-    (:class:`lpjax.sensing.sensors.SensorParams`; unused by the exact sensor).
+    (:class:`lpjax.sensing.sensors.SensorParams`; unused by the exact sensor); method_params: the
+    method's own dynamic subtree (``Controller.dynamic_params``, traced; ``()`` for a method without
+    one).
     """
 
     plant: PlantParams
@@ -175,33 +181,31 @@ class SimParams(NamedTuple):
     collision_distance: Array
     robot_radius: Array
     contact_tolerance: Array
-    orca: orca_lib.ORCAParams
-    mpc: mpc_lib.MPCParams
-    path_lookahead: Array
     liveness_temperature: Array
     fade_time: Array
     sensor: SensorParams | None = None
+    method_params: Any = ()
 
 
 class RunInputs(NamedTuple):
     """Per-run inputs computed before the rollout (a batch stacks them; see :func:`empty_inputs`).
 
-    path_states (k, P, 3) [m], path_mask (k, P) bool, path_planned (k,) bool: each robot's planned
-    path, padded (``method="mpnet"``; planned False: no path was found); replay_position,
-    replay_velocity (T, k, 3): the recorded trajectory the replayed robot follows, state after each
-    control step (``replayed_robot`` >= 0; filled in by the ``single`` controller's ``prepare`` hook,
-    :mod:`lpjax.controllers.single`, from the same run under LoL).
+    planned (k,) bool: whether each robot got what its method prepares on the host before the run
+    (``Controller.host_inputs``; False: it has none, and the run ends at step 0 as
+    ``planning_failure``); replay_position, replay_velocity (T, k, 3): the recorded trajectory a
+    scripted robot follows (``SimConfig.replayed_robot`` >= 0), state after each control step
+    (filled by its controller's ``prepare`` hook); method: the method's own per-run pytree
+    (``host_inputs``' or ``prepare``'s; ``()`` when it has none).
     """
 
-    path_states: Array
-    path_mask: Array
-    path_planned: Array
+    planned: Array
     replay_position: Array
     replay_velocity: Array
+    method: Any = ()
 
 
 def empty_inputs(positions: Array) -> RunInputs:
-    """Inputs of a run that needs none: one-state paths at the start, planned, no replay."""
+    """Inputs of a run that needs none: every robot planned, no replay, no method inputs."""
     k = positions.shape[0]
-    return RunInputs(positions[:, None, :], jnp.ones((k, 1), bool), jnp.ones((k,), bool),
-                     jnp.zeros((1, k, 3), positions.dtype), jnp.zeros((1, k, 3), positions.dtype))
+    return RunInputs(jnp.ones((k,), bool), jnp.zeros((1, k, 3), positions.dtype),
+                     jnp.zeros((1, k, 3), positions.dtype))

@@ -3,8 +3,10 @@ run times apart, and every file written; plain text within :data:`WIDTH` columns
 
 The explanation is computed from the runs (statuses, which kind of collision, how deep, the closest
 approach, arrivals, timeouts, liveness activations) and the grid point's config (body radius,
-safety distance, collision distance, steps); the controller's method only selects which of its
-mechanisms the numbers are set against. Nothing here starts JAX.
+safety distance, collision distance, steps); the controller's capability flags
+(:class:`lpjax.controllers.base.Controller`: its safety is the point-cloud barrier, it has or lacks
+the liveness step) only select which of its mechanisms the numbers are set against; no method is
+named here. Nothing here starts JAX.
 """
 
 from __future__ import annotations
@@ -18,8 +20,6 @@ import numpy as np
 
 #: Console width of everything printed here.
 WIDTH = 100
-#: Methods whose safety is the point-cloud CBF (the barrier h = min |q - p|^2 - delta^2).
-CBF_METHODS = ("livepoint", "lol", "single")
 KNOWN_BEHAVIOUR = "docs/known-behaviour.md"
 
 #: Files a sweep writes, with what each holds (in the order listed).
@@ -128,12 +128,26 @@ def outcome(row, cfg) -> str:
     return f"{status.replace('_', ' ')}{at}"
 
 
+def _capabilities(method: str) -> tuple[bool, str]:
+    """(its safety is the point-cloud CBF, ``Controller.liveness_step``) of ``method``; an unknown
+    method (a config without one) has neither."""
+    # lpjax.controllers' modules import JAX, and this module is imported by --help (wrap): only here
+    from lpjax import controllers
+
+    if method not in controllers.names():
+        return False, "none"
+    controller = controllers.get(method)
+    return controller.point_cloud_cbf, controller.liveness_step
+
+
 def explain(frame, cfg) -> list[str]:
     """Paragraphs on how the runs of one grid point ended and why, from the runs' own numbers: the
     first says how they ended, each next one what was measured for one kind of end and what in the
     config it meets."""
     n = len(frame)
     method = str(_node(cfg, "controller.method", ""))
+    cbf, liveness_step = _capabilities(method)
+    liveness_on = liveness_step == "optional" and bool(_node(cfg, "controller.liveness", True))
     radius = float(_node(cfg, "sensor.robot_radius"))
     delta = float(_node(cfg, "cbf.delta"))
     collision_distance = float(_node(cfg, "metrics.collision_distance"))
@@ -146,7 +160,6 @@ def explain(frame, cfg) -> list[str]:
     both = int((collided.obstacle_collision & collided.robot_collision).sum())
     deadlocked = frame[status == "deadlock"]
     successes = int((status == "success").sum())
-    cbf = method in CBF_METHODS
     paragraphs = []
 
     # how the runs ended, the most common first
@@ -217,7 +230,7 @@ def explain(frame, cfg) -> list[str]:
                      f"{radius:.3f} m, i.e. centres {delta + radius:.3f} m apart: no more than the collision "
                      "distance" + (", so one step of the other robot's motion is enough to count as contact"
                                    if shallow else "") + f" ({KNOWN_BEHAVIOUR}).")
-        if method == "lol" or (method == "livepoint" and not bool(_node(cfg, "controller.liveness", True))):
+        if liveness_step == "removed" or (liveness_step == "optional" and not liveness_on):
             text += " This controller runs without the liveness step (LivePoint's deadlock prevention)."
         paragraphs.append(text)
     if len(collided):
@@ -251,7 +264,7 @@ def explain(frame, cfg) -> list[str]:
                 f"Timeouts: in {none_arrived} of the {len(deadlocked)} timed-out runs no robot arrived"
                 + (f"; closest approach {' and '.join(closest)}" if closest else "")
                 + f": the robots were kept apart but not all reached their goals within the horizon ({KNOWN_BEHAVIOUR}).")
-    if method == "livepoint" and bool(_node(cfg, "controller.liveness", True)) and "liveness_activations" in frame:
+    if liveness_on and "liveness_activations" in frame:
         active = int((frame.liveness_activations > 0).sum())
         paragraphs.append(f"The liveness step acted in {active} of {n} runs, on "
                           f"{frame.liveness_activations.mean():.1f} control steps per run on average.")

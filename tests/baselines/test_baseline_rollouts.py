@@ -87,7 +87,7 @@ def test_mpc_rollout_command_is_the_mpc_solution_on_the_scenario_discs():
     mpc_params = mpc_cbf.make_mpc_params(dtype=jnp.float64)
     solution = jax.jit(lambda: mpc_cbf.solve_mpc(
         positions[1], velocities[1], scenario.goals[1], positions[0], velocities[0], True, discs, mpc_params,
-        mpc_cbf.MPCConfig(), mpc_cbf.initial_warm_start(sim.mpc, jnp.float64)))()
+        mpc_cbf.MPCConfig(), mpc_cbf.initial_warm_start(sim.method_config, jnp.float64)))()
     mass, gravity = float(cfg.plant.mass), float(cfg.plant.gravity)
     expected = np.concatenate([mass * np.asarray(solution.inputs[0]), [mass * gravity]])
     np.testing.assert_allclose(np.asarray(force), expected, rtol=1e-12, atol=1e-12)
@@ -110,12 +110,13 @@ def test_mpc_flies_around_a_disc_to_its_goal_without_contact():
 def path_inputs(scenario, path_xy, planned=True):
     """RunInputs of a one-robot run that follows ``path_xy`` (n, 2) at z = 0."""
     from lpjax.baselines.mpnet.reference import pad_path
+    from lpjax.controllers.mpnet import PlannedPaths
     from lpjax.sim.types import RunInputs
 
     states, mask = pad_path(np.asarray(path_xy, float), 8, dimension=3, altitude=0.0)
     zeros = jnp.zeros((1, 1, 3), scenario.starts.dtype)
-    return RunInputs(jnp.asarray(states[None], scenario.starts.dtype), jnp.asarray(mask[None]),
-                     jnp.asarray([planned]), zeros, zeros)
+    return RunInputs(jnp.asarray([planned]), zeros, zeros,
+                     PlannedPaths(jnp.asarray(states[None], scenario.starts.dtype), jnp.asarray(mask[None])))
 
 
 def test_mpnet_robot_flies_its_planned_path_through_the_corner():

@@ -25,10 +25,13 @@ def test_scenario_obstacles_are_the_spheres_as_rvo2_polygons():
     assert sim.method == "orca" and not sim.liveness
     centers = np.asarray(cfg.scenario.obstacles.centers, np.float64)
     expected = orca.process_obstacles(orca.disc_polygons(centers, np.full(len(centers), 0.25), 16))
-    for a, b in zip(jax.tree.leaves(scenario.orca_obstacles), jax.tree.leaves(expected)):
+    assert isinstance(scenario.method, orca.Obstacles)
+    for a, b in zip(jax.tree.leaves(scenario.method), jax.tree.leaves(expected), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert sim.method_config.max_neighbors == cfg.orca.max_neighbors
+    assert isinstance(params.method_params, orca.ORCAParams)
     lp = compose_config("controller=livepoint")
-    assert config_lib.scenario_from_config(lp).orca_obstacles is None
+    assert config_lib.scenario_from_config(lp).method == ()
 
 
 def test_robot_command_flies_the_orca_velocity_with_the_nominal_velocity_law():
