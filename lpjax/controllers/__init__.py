@@ -16,7 +16,11 @@ Adding a controller (the files it touches, and no other):
    is registered at run time with :func:`register` instead;
 3. ``conf/controller/<name>.yaml`` sets ``controller.name`` and ``controller.method: <name>``;
 4. only if it has keys of its own: their declarations in ``lpjax/config/schema.py``, read by its
-   ``static_config`` / ``dynamic_params`` hooks.
+   ``static_config`` / ``dynamic_params`` hooks;
+5. its row in ``docs/architecture.md``'s table of controllers.
+
+Nothing else changes: the shared types, :mod:`lpjax.sim.from_config`, the rollout, the schema's rules
+and the report ask the controller (tests/controllers/test_new_controller.py adds a method in a test).
 """
 
 from __future__ import annotations

@@ -49,7 +49,8 @@ Adding a controller touches these files and no other:
 3. ``conf/controller/<name>.yaml``: ``controller.name`` and ``controller.method: <name>``;
 4. only if it has configuration keys of its own: their declarations in
    ``lpjax/config/schema.py`` (the table of every key), read by its ``static_config`` /
-   ``dynamic_params`` hooks.
+   ``dynamic_params`` hooks;
+5. its row in ``docs/architecture.md``'s table of controllers.
 
 The rollout, the shared types, the schema's rules and the report stay as they are
 (tests/controllers/test_new_controller.py defines one in a test).
