@@ -83,7 +83,7 @@ def test_cycle_finder_finds_a_cycle():
 
 def test_rollout_names_no_control_method():
     """The rollout is blind to methods: no registered method name (nor a baseline's) appears in
-    lpjax/rollout.py, code, strings or comments."""
+    lpjax/sim/rollout.py, code, strings or comments."""
     from lpjax.controllers import METHODS
 
     text = (PACKAGE / "sim" / "rollout.py").read_text().lower()

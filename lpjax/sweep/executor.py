@@ -517,10 +517,10 @@ def provenance(command: str | None = None) -> dict:
 
     from lpjax.version import __version__
 
-    # this module's directory is the package's: its parent is the checkout's top
+    # this module's directory is lpjax/sweep/: two levels up is the checkout's top
     commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     argv = list(sys.argv)
-    program = "python -m lpjax.sweep" if argv and argv[0].endswith(os.path.join("lpjax", "sweep.py")) else \
+    program = "python -m lpjax.sweep" if argv and argv[0].endswith(os.path.join("lpjax", "sweep", "__main__.py")) else \
         (argv[0] if argv else "")
     return {
         "lpjax_version": __version__,
