@@ -25,6 +25,7 @@ measuring the true scene (``scored_value``, ``static_clearance``).
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import jax
@@ -139,37 +140,63 @@ def _slot_owner(d2: Array, cloud: PointCloud, scenario: Scenario, num_robots: in
                      num_robots).astype(jnp.int32)
 
 
-def perceive(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
-             delta: Array, robot_radius: Array, derivatives: str = "analytic", hessian: str = "plane",
-             search: str = "matmul", barrier: str = "nearest", neighbor_motion: str = "none",
-             softmin_kappa: Array | None = None, multi_count: int = 2, softmin_hessian: str = "obstacle",
-             multi_order: str = "distance", sampling_margin: str = "none") -> Perception:
-    """Robot ``robot``'s :class:`Perception` at ``position`` (3,) [m], seeing the other robots at
-    ``view_positions`` (k, 3) where ``present`` (k,).
+@dataclasses.dataclass(frozen=True)
+class PerceptionSettings:
+    """How perception computes what a robot sees (static: each distinct value compiles its own program).
 
-    ``derivatives`` (static): ``"analytic"`` (grad h = 2 (q - p*), Hessian per ``hessian``) or
-    ``"quadratic_fit"`` (the 216-offset fit, each offset with its own nearest point); ``search``
-    (static, :data:`lpjax.sensing.nearest.SEARCHES`): ``"matmul"`` (screened and pruned, the same results) or
-    ``"direct"`` (the built cloud searched).
+    ``derivatives``: ``"analytic"`` (grad h = 2 (q - p*), Hessian per ``hessian``) or
+    ``"quadratic_fit"`` (the released code's 216-offset fit, each offset with its own nearest point);
+    ``hessian`` (:data:`lpjax.barriers.point_cloud.HESSIANS`): the nearest-point rows' Hessian;
+    ``search`` (:data:`lpjax.sensing.nearest.SEARCHES`, ``sim.nearest``): ``"matmul"`` (screened and
+    pruned, the same results) or ``"direct"`` (the built cloud searched).
 
-    ``barrier`` (static, ``cbf.barrier``): ``"nearest"`` (the paper's; ``rows`` None unless
-    ``neighbor_motion="velocity"``, then one row that names the nearest point's owner),
-    ``"softmin"`` (one composite row, :func:`lpjax.barriers.composite.softmin_rows`, sharpness
-    ``softmin_kappa`` [1/m^2], Hessian per ``softmin_hessian``; each point's own Hessian is the exact
-    2 I -- ``hessian`` is the nearest-point rows' choice, the soft-min carries its sliding itself) or
-    ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
+    The constraint's rows (``cbf.*``): ``barrier`` (:data:`lpjax.barriers.point_cloud.BARRIERS`):
+    ``"nearest"`` (the paper's; no rows unless ``neighbor_motion="velocity"``, then one row that names
+    the nearest point's owner), ``"softmin"`` (one composite row,
+    :func:`lpjax.barriers.composite.softmin_rows`, its Hessian per ``softmin_hessian``; each point's
+    own Hessian is the exact 2 I -- ``hessian`` is the nearest-point rows' choice, the soft-min carries
+    its sliding itself) or ``"multi"`` (``multi_count`` rows, one per nearest obstacle,
     :func:`lpjax.barriers.composite.multi_rows`; with ``multi_order="urgency"`` the
     ``multi_count + MULTI_EXTRA_SPHERES`` nearest, for the command to rank by urgency,
     :func:`lpjax.barriers.point_cloud.most_urgent_rows`; ``sampling_margin`` its rows' delta,
     :func:`lpjax.barriers.composite.cover_delta`); softmin and multi need ``derivatives="analytic"``.
     """
-    if barrier not in BARRIERS:
-        raise ValueError(f"cbf.barrier: {barrier!r} is not one of {BARRIERS}")
-    if barrier != "nearest" and derivatives != "analytic":
-        raise ValueError(f"cbf.barrier={barrier}: needs fidelity.derivatives=analytic (the quadratic fit is the "
-                         "nearest-point barrier's)")
+
+    derivatives: str = "analytic"
+    hessian: str = "plane"
+    search: str = "matmul"
+    barrier: str = "nearest"
+    neighbor_motion: str = "none"
+    multi_count: int = 2
+    multi_order: str = "distance"
+    sampling_margin: str = "none"
+    softmin_hessian: str = "obstacle"
+
+    def __post_init__(self):
+        if self.barrier not in BARRIERS:
+            raise ValueError(f"cbf.barrier: {self.barrier!r} is not one of {BARRIERS}")
+        if self.barrier != "nearest" and self.derivatives != "analytic":
+            raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
+                             "is the nearest-point barrier's)")
+
+    @property
+    def candidates(self) -> int:
+        """How many rows ``barrier="multi"`` builds: ``multi_count``, and the extra spheres the urgency
+        ranking chooses among."""
+        return self.multi_count + (composite_lib.MULTI_EXTRA_SPHERES if self.multi_order == "urgency" else 0)
+
+
+#: The paper's perception: the nearest-point barrier with analytic derivatives, the screened search.
+DEFAULT_SETTINGS = PerceptionSettings()
+
+
+def _nearest_barrier(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
+                     delta: Array, robot_radius: Array, settings: PerceptionSettings, want_owner: bool):
+    """The nearest-point barrier (:class:`~lpjax.barriers.point_cloud.BarrierInfo`, its derivatives as
+    ``settings`` says), the clearance to the static points [m] and, where ``want_owner`` (static), the
+    nearest point's owner (else None)."""
+    derivatives, search, hessian = settings.derivatives, settings.search, settings.hessian
     owner = None
-    want_owner = barrier == "nearest" and neighbor_motion != "none"
     static_count = scenario.static_cloud.points.shape[0]
     if derivatives == "analytic":
         if search == "direct":
@@ -203,17 +230,32 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
                                     static_sphere_radius=scenario.static_sphere_radius)
         nearest_barrier = barrier_lib.barrier_from_fit_samples(point, nearest_d2, delta, minima - delta**2)
         static_clearance = jnp.sqrt(static_d2)
+    return nearest_barrier, static_clearance, owner
+
+
+def perceive(robot: Array, position: Array, view_positions: Array, present: Array, scenario: Scenario,
+             delta: Array, robot_radius: Array, settings: PerceptionSettings = DEFAULT_SETTINGS,
+             softmin_kappa: Array | None = None) -> Perception:
+    """Robot ``robot``'s :class:`Perception` at ``position`` (3,) [m], seeing the other robots at
+    ``view_positions`` (k, 3) where ``present`` (k,), with safety distance ``delta`` [m] and robot
+    radius ``robot_radius`` [m] (traced), computed as ``settings`` (static, :class:`PerceptionSettings`)
+    says; ``softmin_kappa`` [1/m^2]: the soft-min barrier's sharpness (``settings.barrier="softmin"``).
+    """
+    barrier = settings.barrier
+    # the nearest row names its point's owner only where the command uses the owners' velocities
+    want_owner = barrier == "nearest" and settings.neighbor_motion != "none"
+    nearest_barrier, static_clearance, owner = _nearest_barrier(robot, position, view_positions, present, scenario,
+                                                                delta, robot_radius, settings, want_owner)
     # no static obstacles: no clearance to report (not the empty cloud's placeholder distance)
     static_clearance = jnp.where(jnp.any(scenario.static_cloud.mask), static_clearance,
                                  jnp.asarray(metrics_lib.NO_DISTANCE, static_clearance.dtype))
     num_owners = view_positions.shape[0] + 1
     if barrier == "softmin":
         rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
-                                             softmin_kappa, "point", curvature=softmin_hessian)
+                                             softmin_kappa, "point", curvature=settings.softmin_hessian)
     elif barrier == "multi":
-        candidates = multi_count + (composite_lib.MULTI_EXTRA_SPHERES if multi_order == "urgency" else 0)
         rows = composite_lib.multi_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
-                                        candidates, hessian, sampling_margin)
+                                        settings.candidates, settings.hessian, settings.sampling_margin)
     elif want_owner:
         rows = barrier_lib.rows_from_barriers(jax.tree.map(lambda x: x[None], nearest_barrier), owner[None], num_owners)
     else:
@@ -222,21 +264,22 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
 
 
 def perceive_sensed(robot: Array, position: Array, sensed: sensors_lib.SensedCloud, num_robots: int,
-                    num_obstacles: int, delta: Array, derivatives: str = "analytic", hessian: str = "plane",
-                    barrier: str = "nearest", neighbor_motion: str = "none", softmin_kappa: Array | None = None,
-                    multi_count: int = 2, softmin_hessian: str = "obstacle", multi_order: str = "distance"):
+                    num_obstacles: int, delta: Array, settings: PerceptionSettings = DEFAULT_SETTINGS,
+                    softmin_kappa: Array | None = None):
     """The barrier (:class:`~lpjax.barriers.point_cloud.BarrierInfo`) and the rows (or None) from a ray sensor's cloud
-    ``sensed`` (:mod:`lpjax.barriers.sensed`), the choices as in :func:`perceive`; ``num_obstacles``:
-    the cloud's obstacle labels (k robots + S static spheres)."""
+    ``sensed`` (:mod:`lpjax.barriers.sensed`), the choices as in :func:`perceive` but for
+    ``settings.search`` (a ray sensor's cloud is searched directly) and ``settings.sampling_margin``
+    (the cover margin is the sampled spheres'; refused with a ray sensor); ``num_obstacles``: the
+    cloud's obstacle labels (k robots + S static spheres)."""
     d2 = barrier_lib.squared_distances(position, sensed_lib.as_cloud(sensed))
-    info, slot = sensed_lib.nearest_barrier(position, sensed, delta, derivatives, hessian, d2)
-    if barrier == "softmin":
+    info, slot = sensed_lib.nearest_barrier(position, sensed, delta, settings.derivatives, settings.hessian, d2)
+    if settings.barrier == "softmin":
         rows = sensed_lib.softmin_rows(position, sensed, d2, num_robots, num_obstacles, delta, softmin_kappa,
-                                       softmin_hessian)
-    elif barrier == "multi":
-        candidates = multi_count + (composite_lib.MULTI_EXTRA_SPHERES if multi_order == "urgency" else 0)
-        rows = sensed_lib.multi_rows(position, sensed, d2, num_robots, num_obstacles, delta, candidates, hessian)
-    elif neighbor_motion != "none":
+                                       settings.softmin_hessian)
+    elif settings.barrier == "multi":
+        rows = sensed_lib.multi_rows(position, sensed, d2, num_robots, num_obstacles, delta, settings.candidates,
+                                     settings.hessian)
+    elif settings.neighbor_motion != "none":
         rows = sensed_lib.nearest_rows(info, sensed_lib.slot_owner(sensed, slot, num_robots), num_robots)
     else:
         rows = None
@@ -258,9 +301,10 @@ class Sensing(NamedTuple):
 def sense_and_perceive(sensor: sensors_lib.SensorConfig, sensor_params: sensors_lib.SensorParams,
                        sensing: Sensing | None, robot: Array, position: Array, view_positions: Array,
                        present: Array, scenario: Scenario, delta: Array, robot_radius: Array,
-                       derivatives: str = "analytic", hessian: str = "plane", search: str = "matmul",
-                       **barrier_options) -> Perception:
-    """Robot ``robot``'s :class:`Perception` through the configured sensor (:mod:`lpjax.sensing.sensors`).
+                       settings: PerceptionSettings = DEFAULT_SETTINGS,
+                       softmin_kappa: Array | None = None) -> Perception:
+    """Robot ``robot``'s :class:`Perception` through the configured sensor (:mod:`lpjax.sensing.sensors`),
+    the other arguments as in :func:`perceive`.
 
     ``view_positions`` (k, 3): where the robot would see the others with a perfect, instant sensor (the
     true scene the metrics score). The exact sensor without a delay is :func:`perceive` itself (the
@@ -268,12 +312,11 @@ def sense_and_perceive(sensor: sensors_lib.SensorConfig, sensor_params: sensors_
     positions, scored at the true ones. A ray sensor casts from ``position`` against the static spheres
     (``scenario.sensor_spheres``) and the other robots (delayed if so configured); its cloud is searched
     directly (:func:`perceive_sensed`), and the true h and static clearance come from the exact
-    sensor's search (``search``, the metrics' geometry)."""
+    sensor's search (``settings.search``, the metrics' geometry)."""
     delayed = view_positions if sensing is None or sensing.delayed is None else sensing.delayed
-    options = dict(barrier_options)
+    search = settings.search
     if not sensor.casts_rays:
-        seen = perceive(robot, position, delayed, present, scenario, delta, robot_radius, derivatives, hessian,
-                        search, **options)
+        seen = perceive(robot, position, delayed, present, scenario, delta, robot_radius, settings, softmin_kappa)
         if sensing is None or sensing.delayed is None:
             return seen
         _, true_d2, _ = perceived_nearest(robot, position, view_positions, present, scenario, robot_radius, search)
@@ -281,9 +324,8 @@ def sense_and_perceive(sensor: sensors_lib.SensorConfig, sensor_params: sensors_
     centers, radii = scenario.sensor_spheres
     sensed = sensors_lib.sense(sensor, robot, position, sensing.velocity, sensing.goal, delayed, present, centers,
                                radii, robot_radius, sensor_params, sensing.key)
-    options.pop("sampling_margin", None)
     info, rows = perceive_sensed(robot, position, sensed, view_positions.shape[0],
-                                 view_positions.shape[0] + radii.shape[0], delta, derivatives, hessian, **options)
+                                 view_positions.shape[0] + radii.shape[0], delta, settings, softmin_kappa)
     # the true scene, for the metrics: the exact sensor's nearest point and static clearance
     _, true_d2, static_d2 = perceived_nearest(robot, position, view_positions, present, scenario, robot_radius,
                                               search)

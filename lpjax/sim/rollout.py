@@ -116,13 +116,14 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
     controller = controllers.get(config.method)
     # the CBF's rows (cbf.barrier, cbf.neighbor_motion) only for a method that builds its constraint from them
     reads = controller.reads_barrier_derivatives
-    seen = perception.sense_and_perceive(
-        config.sensor, params.sensor, sensing, view.robot, view.state.position, view.positions, view.present,
-        scenario, params.delta, params.robot_radius, controller.perception_derivatives(config), config.hessian,
-        config.nearest, barrier=config.barrier if reads else "nearest",
-        neighbor_motion=config.neighbor_motion if reads else "none", softmin_kappa=params.softmin_kappa,
+    settings = perception.PerceptionSettings(
+        derivatives=controller.perception_derivatives(config), hessian=config.hessian, search=config.nearest,
+        barrier=config.barrier if reads else "nearest", neighbor_motion=config.neighbor_motion if reads else "none",
         multi_count=config.multi_count, multi_order=config.multi_order, sampling_margin=config.sampling_margin,
         softmin_hessian=config.softmin_hessian)
+    seen = perception.sense_and_perceive(config.sensor, params.sensor, sensing, view.robot, view.state.position,
+                                         view.positions, view.present, scenario, params.delta, params.robot_radius,
+                                         settings, params.softmin_kappa)
     command = controller.command(view, seen, plan, carry, scenario, params, config, inputs)
     thrust, moment = force_tracking(view.state, command.force, params.tracking_gains, params.plant.inertia,
                                     config.normalize_y)

@@ -415,8 +415,8 @@ def test_neighbor_motion_rows_are_the_time_derivatives(kind):
     def constraint_parts(q, pos, v, owners, scenario):
         present = jnp.ones(k, bool)
         if kind == "nearest":
-            rows = perception.perceive(0, q, pos, present, scenario, delta, radius, hessian="point",
-                                       neighbor_motion="velocity").rows
+            rows = perception.perceive(0, q, pos, present, scenario, delta, radius, perception.PerceptionSettings(
+                hessian="point", neighbor_motion="velocity")).rows
         elif kind == "softmin":
             rows, _ = cb.softmin_rows(0, q, pos, present, scenario, delta, radius, kappa, "point", count=64,
                                       curvature="exact")
@@ -528,7 +528,7 @@ def test_neighbor_motion_with_resting_neighbours_is_the_fixed_cloud_constraint()
     @jax.jit
     def constraints(q, positions, v, scenario):
         seen = perception.perceive(0, q, positions, jnp.ones(2, bool), scenario, 0.1, 0.1,
-                                   neighbor_motion="velocity")
+                                   perception.PerceptionSettings(neighbor_motion="velocity"))
         expected = barrier_lib.force_cbf_constraint(seen.barrier, v, 0.9, 9.81, 4.0, 4.0)
         return expected, [barrier_lib.force_cbf_rows(seen.rows, v, owners, 0.9, 9.81, 4.0, 4.0)
                           for owners in (None, jnp.zeros((3, 3)))]
@@ -542,7 +542,8 @@ def test_neighbor_motion_with_resting_neighbours_is_the_fixed_cloud_constraint()
 def test_nearest_owner_is_the_same_for_both_searches():
     rng = np.random.default_rng(9)
     program = jax.jit(lambda q, positions, present, scenario, search: perception.perceive(
-        1, q, positions, present, scenario, 0.1, 0.1, search=search, neighbor_motion="velocity").rows,
+        1, q, positions, present, scenario, 0.1, 0.1,
+        perception.PerceptionSettings(search=search, neighbor_motion="velocity")).rows,
         static_argnums=4)
     for _ in range(4):
         scenario, positions = random_scene(rng, spheres=5, robots=3)
@@ -731,7 +732,9 @@ def test_in_plane_constraint_leaves_the_vertical_force_nominal(barrier):
         state = rest_state(position)._replace(velocity=jnp.array([0.3, 0.8, 0.0]))
         positions = jnp.stack([position, jnp.array([0.75, 0.0, 0.0])])
         seen = perception.perceive(0, position, positions, jnp.ones(k, bool), scenario, params.delta,
-                                   params.robot_radius, hessian=config.hessian, barrier=barrier, multi_count=3)
+                                   params.robot_radius,
+                                   perception.PerceptionSettings(hessian=config.hessian, barrier=barrier,
+                                                                 multi_count=3))
         data = livepoint.no_liveness(k, position.dtype)
         view = RobotView(jnp.asarray(0), state, positions, jnp.zeros_like(positions), jnp.ones(k, bool),
                          jnp.asarray(2.0), position)

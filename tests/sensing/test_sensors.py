@@ -286,12 +286,14 @@ def test_softmin_rows_equal_the_reference_softmin_over_the_cloud():
 def test_nearest_row_names_the_owner():
     cloud, k, labels = _scene_cloud()
     q = jnp.asarray([0.2, 0.12, 0.0])  # nearest to robot 1 at (0.35, 0.2)
-    info, rows = perception.perceive_sensed(0, q, cloud, k, labels, jnp.asarray(0.1), neighbor_motion="velocity")
+    info, rows = perception.perceive_sensed(0, q, cloud, k, labels, jnp.asarray(0.1),
+                                            perception.PerceptionSettings(neighbor_motion="velocity"))
     d2 = np.where(np.asarray(cloud.mask), np.sum((np.asarray(cloud.points) - np.asarray(q)) ** 2, axis=1), np.inf)
     np.testing.assert_allclose(info.value, d2.min() - 0.01, rtol=1e-12)
     assert int(cloud.obstacle[np.argmin(d2)]) == 1
     assert float(jnp.abs(rows.owner_gradient[0, 1]).sum()) > 0 and float(jnp.abs(rows.owner_gradient[0, 2]).sum()) == 0
-    fit, _ = perception.perceive_sensed(0, q, cloud, k, labels, jnp.asarray(0.1), derivatives="quadratic_fit")
+    fit, _ = perception.perceive_sensed(0, q, cloud, k, labels, jnp.asarray(0.1),
+                                         perception.PerceptionSettings(derivatives="quadratic_fit"))
     assert fit.value == info.value and np.all(np.isfinite(fit.hessian))
 
 
