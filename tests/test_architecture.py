@@ -1,9 +1,12 @@
 """The package's shape: no import cycle among lpjax's modules (imports inside functions count too),
-and a rollout that names no control method (each method is a module under lpjax/controllers/)."""
+and a rollout and control-step stages that name no control method (each method is a module under
+lpjax/controllers/)."""
 
 import ast
 import pathlib
 import re
+
+import pytest
 
 import lpjax
 
@@ -81,12 +84,13 @@ def test_cycle_finder_finds_a_cycle():
     assert find_cycle({"a": {"b"}, "b": set()}) is None
 
 
-def test_rollout_names_no_control_method():
-    """The rollout is blind to methods: no registered method name (nor a baseline's) appears in
-    lpjax/sim/rollout.py, code, strings or comments."""
+@pytest.mark.parametrize("module", ["rollout.py", "stages.py"])
+def test_rollout_names_no_control_method(module):
+    """The rollout and the control step's stages are blind to methods: no registered method name (nor a
+    baseline's) appears in lpjax/sim/rollout.py or lpjax/sim/stages.py, code, strings or comments."""
     from lpjax.controllers import METHODS
 
-    text = (PACKAGE / "sim" / "rollout.py").read_text().lower()
+    text = (PACKAGE / "sim" / module).read_text().lower()
     names = set(METHODS) | {"mpc", "rvo2", "orca", "mpnet", "livepoint", "lol", "single"}
     found = sorted(n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n)}(?![a-z0-9])", text))
     assert not found, found

@@ -145,6 +145,96 @@ def update_robot_metrics(metrics: RunMetrics, step: Array, displacement: Array, 
     )
 
 
+class RobotDiagnostics(NamedTuple):
+    """What one robot's turn produced for the metrics (a step's stacks them, leading axis k): barrier
+    value h [m^2] (the true scene's, whatever the sensor gave the controller), clearance to the static
+    obstacles [m], whether the method's constraint was active / feasible (bool)."""
+
+    barrier_value: Array
+    static_clearance: Array
+    constraint_active: Array
+    constraint_feasible: Array
+
+
+class StepScore(NamedTuple):
+    """One control step of one run (k robots) as the rollout's score stage measures it at the step's end.
+
+    Who took part: ``step`` () int32, the step's index; ``running`` () bool, the run was running at the
+    step's start (and its plans were made); ``planning_failed`` (); ``moving`` (k,): on its way this step;
+    ``controlled`` (k,): moving and flown by the method; ``replayed`` (k,): the scripted robot.
+    What happened: ``non_finite`` () a state or command turned non-finite while the run was running;
+    ``goal_distance`` (k,) [m]; ``newly_arrived``, ``arrived`` (k,); ``pair_distance`` (k, k) [m], the
+    centre distances of the pairs of robots present (:data:`NO_DISTANCE` elsewhere); ``robot_collision``,
+    ``obstacle_collision`` () (not yet masked by ``running``); ``robot_collided`` (k,), each robot of a
+    colliding pair and each body into the static cloud (not yet masked); ``speed`` (k,) [m/s],
+    ``in_region`` (k,) (in the constrained region), ``displacement`` (k,) [m], its move over the step.
+    """
+
+    step: Array
+    running: Array
+    planning_failed: Array
+    moving: Array
+    controlled: Array
+    replayed: Array
+    non_finite: Array
+    goal_distance: Array
+    newly_arrived: Array
+    arrived: Array
+    pair_distance: Array
+    robot_collision: Array
+    obstacle_collision: Array
+    robot_collided: Array
+    speed: Array
+    in_region: Array
+    displacement: Array
+
+
+def update_step_metrics(metrics: RunMetrics, score: StepScore, diagnostics: RobotDiagnostics, activated: Array,
+                        control_dt: Array, stop_at_collision: bool) -> RunMetrics:
+    """The run's metrics after one control step: ``score`` (:class:`StepScore`), the robots'
+    ``diagnostics`` (:class:`RobotDiagnostics`, leading axis k), whether the controller's joint stage
+    intervened (``activated`` (), counted in ``liveness_activations``), the control period
+    ``control_dt`` [s]; ``stop_at_collision`` (static): a collision ends the run (else the run goes on
+    and :func:`finalize` turns it into a collision, as the released code judged it afterwards)."""
+    running, moving, controlled = score.running, score.moving, score.controlled
+    collided = (score.robot_collision | score.obstacle_collision) & running
+    first_collision = collided & ~(metrics.robot_collision | metrics.obstacle_collision)
+    # the shared clock advances one control period per moving robot, in order
+    order_rank = jnp.cumsum(moving.astype(metrics.clock.dtype))
+    arrival_clock = metrics.clock + control_dt * order_rank
+    agent_arrived = score.newly_arrived & ~score.replayed
+    updated = update_region_metrics(metrics, score.speed, score.in_region, controlled)
+    updated = update_robot_metrics(updated, score.step, score.displacement, controlled, score.in_region, agent_arrived,
+                                   score.goal_distance, score.robot_collided & running)
+    stopping = collided if stop_at_collision else jnp.asarray(False)
+    status = next_status(metrics.status, score.non_finite, stopping, jnp.all(score.arrived | score.replayed),
+                         score.planning_failed)
+    collided_before = metrics.robot_collision | metrics.obstacle_collision
+    status_event = (status != metrics.status) & ~collided_before
+    return updated._replace(
+        status=status,
+        robot_collision=metrics.robot_collision | (score.robot_collision & running),
+        obstacle_collision=metrics.obstacle_collision | (score.obstacle_collision & running),
+        event_step=jnp.where(status_event | first_collision, score.step, metrics.event_step),
+        arrival_step=jnp.where(agent_arrived, score.step, metrics.arrival_step),
+        arrival_clock=jnp.where(agent_arrived, arrival_clock, metrics.arrival_clock),
+        clock=metrics.clock + control_dt * jnp.sum(moving),
+        min_robot_distance=jnp.where(
+            running, jnp.minimum(metrics.min_robot_distance, jnp.min(score.pair_distance)), metrics.min_robot_distance
+        ),
+        min_obstacle_clearance=jnp.minimum(
+            metrics.min_obstacle_clearance,
+            jnp.min(jnp.where(controlled, diagnostics.static_clearance, NO_DISTANCE)),
+        ),
+        h_negative_steps=metrics.h_negative_steps
+        + jnp.any(controlled & (diagnostics.barrier_value < 0)).astype(jnp.int32),
+        liveness_activations=metrics.liveness_activations + activated.astype(jnp.int32),
+        qp_infeasible_steps=metrics.qp_infeasible_steps
+        + jnp.any(controlled & ~diagnostics.constraint_feasible).astype(jnp.int32),
+        steps_run=metrics.steps_run + running.astype(jnp.int32),
+    )
+
+
 def next_status(status: Array, non_finite: Array, collided: Array, all_arrived: Array,
                 planning_failed: Array | bool = False) -> Array:
     """Status after a step; only a running run changes, planning failure, then numerical failure first."""
