@@ -447,45 +447,36 @@ CHECKPOINT = True
 
 def traced_rollout(positions, scenario, params, config, inputs=None, clearance: bool = False) -> Trace:
     """One run from rest at ``positions`` (k, 3) for ``config.steps`` steps as a :class:`Trace`: the
-    fixed-length scan of :func:`lpjax.sim.rollout.control_step`, each step under ``jax.checkpoint`` (the
-    backward pass stores one carry per step and recomputes the step's inside from it)."""
+    rollout's loop (:func:`lpjax.sim.rollout.drive`, the fixed-length scan of
+    :func:`lpjax.sim.rollout.control_step`) with each step under ``jax.checkpoint`` (the backward pass
+    stores one carry per step and recomputes the step's inside from it) and the trace kept per step."""
     import jax
-    import jax.numpy as jnp
 
-    from lpjax import controllers
     from lpjax.sim import metrics as metrics_lib
     from lpjax.sensing import nearest as nearest_lib
     from lpjax.sim import relax as relax_lib
     from lpjax.sim import rollout as rollout_lib
-    from lpjax.sim.types import empty_inputs
 
-    controller = controllers.get(config.method)
-    inputs = empty_inputs(positions) if inputs is None else inputs
-    if controller.prepare is not None:
-        inputs = controller.prepare(positions, scenario, params, config, inputs, rollout_lib.rollout)
+    inputs = rollout_lib.prepared_inputs(positions, scenario, params, config, inputs)
     dtype = positions.dtype
 
     def step(carry):
-        return rollout_lib.control_step(carry, scenario, params, config, inputs)[0]
+        return rollout_lib.control_step(carry, scenario, params, config, inputs)
 
-    if CHECKPOINT:
-        # the backward pass recomputes the step from its carry, but keeps the nearest slots the
-        # indexed search chose (a few integers per step) instead of searching again
-        policy = jax.checkpoint_policies.save_only_these_names(nearest_lib.SLOT_NAME)
-        step = jax.checkpoint(step, prevent_cse=False, policy=policy)  # inside a scan: no CSE to prevent
-
-    def body(carry, _):
-        taking_part = (~carry.arrived & (carry.metrics.status == metrics_lib.RUNNING)).astype(dtype)
-        carry = step(carry)
+    def trace(before, after):
+        """The step's row of the Trace: the robots' states after it and their weight."""
         if config.relax:
-            weight = relax_lib.presence(carry.crossing, carry.step.astype(dtype) * params.control_dt, params.fade_time)
-        else:
-            weight = taking_part
-        extra = static_clearance(carry.states.position, scenario, config.nearest) if clearance else None
-        return carry, (carry.states.position, carry.states.velocity, weight, extra)
+            weight = relax_lib.presence(after.crossing, after.step.astype(dtype) * params.control_dt, params.fade_time)
+        else:  # 1 while the robot was on its way at the step's start and the run running
+            weight = (~before.arrived & (before.metrics.status == metrics_lib.RUNNING)).astype(dtype)
+        extra = static_clearance(after.states.position, scenario, config.nearest) if clearance else None
+        return after.states.position, after.states.velocity, weight, extra
 
-    _, (position, velocity, weight, extra) = jax.lax.scan(body, rollout_lib.initial_carry(positions, config), None,
-                                                          length=config.steps)
+    # the backward pass recomputes the step from its carry, but keeps the nearest slots the indexed
+    # search chose (a few integers per step) instead of searching again
+    policy = jax.checkpoint_policies.save_only_these_names(nearest_lib.SLOT_NAME) if CHECKPOINT else None
+    _, (position, velocity, weight, extra) = rollout_lib.drive(rollout_lib.initial_carry(positions, config), step,
+                                                               config, per_step=trace, checkpoint_policy=policy)
     return Trace(position, velocity, weight, extra, positions)
 
 
