@@ -113,6 +113,7 @@ class Turn(NamedTuple):
 
 
 def _finite(tree) -> Array:
+    """() bool: every entry of every leaf of ``tree`` is finite."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree.leaves(tree)]))
 
 
