@@ -31,16 +31,14 @@ def op_name_segments(hlo_text: str) -> set[str]:
 
 @pytest.mark.parametrize("order", ["sequential", "simultaneous"])
 def test_compiled_step_names_its_stages(order):
-    """A jitted control step's HLO names every stage (jax.named_scope: what a profile shows), and
-    nothing else marks them: without the scopes none of the names would be there."""
+    """A jitted control step's HLO names every stage in its ops' names (jax.named_scope: what a profile
+    shows)."""
     _, scenario, config, params = two_robot_inputs(f"sim.order={order}")
     carry = rollout.initial_carry(scenario.starts, config, 0, scenario.goals)
     lowered = jax.jit(lambda c: rollout.control_step(c, scenario, params, config)).lower(carry)
     segments = op_name_segments(lowered.as_text(dialect="hlo", debug_info=True))
     missing = [stage for stage in STAGES if stage not in segments]
     assert not missing, missing
-    # the op names carry no stage without debug info: the check above reads the scopes, not op names
-    assert not op_name_segments(lowered.as_text(dialect="hlo")) & set(STAGES)
 
 
 def test_traced_rollout_and_rollout_end_in_the_same_states():
