@@ -9,6 +9,10 @@ from __future__ import annotations
 import jax.numpy as jnp
 from jax import Array
 
+#: A distance that stands for none [m]: the initial value of running minima, the clearance of a robot
+#: with no static obstacle; reported as empty (NaN) when never updated.
+NO_DISTANCE = 1e9
+
 
 def hat(vector: Array) -> Array:
     """Skew-symmetric matrix of a 3-vector, ``hat(x) @ y == cross(x, y)``. Shape (3,) -> (3, 3)."""

@@ -35,11 +35,11 @@ from jax import Array
 from lpjax.barriers import point_cloud as barrier_lib
 from lpjax.barriers import composite as composite_lib
 from lpjax.barriers import fit_samples as fit_lib
-from lpjax.sim import metrics as metrics_lib
 from lpjax.sensing import nearest as nearest_lib
 from lpjax.barriers import sensed as sensed_lib
 from lpjax.sensing import sensors as sensors_lib
 from lpjax.barriers.point_cloud import BARRIERS, BarrierInfo, BarrierRows
+from lpjax.dynamics.geometry import NO_DISTANCE
 from lpjax.sensing.cloud import PointCloud
 from lpjax.scenarios.scene import Scenario
 
@@ -47,7 +47,7 @@ from lpjax.scenarios.scene import Scenario
 class Perception(NamedTuple):
     """What robot i perceives at its position q: ``barrier`` (h [m^2], its gradient and Hessian, the
     nearest point) and ``static_clearance`` [m], the distance from q to the nearest static point
-    (:data:`lpjax.sim.metrics.NO_DISTANCE` without static obstacles); ``rows``: the
+    (:data:`lpjax.dynamics.geometry.NO_DISTANCE` without static obstacles); ``rows``: the
     :class:`~lpjax.barriers.point_cloud.BarrierRows` the CBF constraint is built from when it is not the nearest
     point's alone (``cbf.barrier`` softmin or multi, or ``cbf.neighbor_motion=velocity``), else None.
     ``barrier`` stays the nearest-point barrier whatever ``cbf.barrier`` is: the metrics (h < 0,
@@ -248,7 +248,7 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
                                                                 delta, robot_radius, settings, want_owner)
     # no static obstacles: no clearance to report (not the empty cloud's placeholder distance)
     static_clearance = jnp.where(jnp.any(scenario.static_cloud.mask), static_clearance,
-                                 jnp.asarray(metrics_lib.NO_DISTANCE, static_clearance.dtype))
+                                 jnp.asarray(NO_DISTANCE, static_clearance.dtype))
     num_owners = view_positions.shape[0] + 1
     if barrier == "softmin":
         rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
@@ -330,5 +330,5 @@ def sense_and_perceive(sensor: sensors_lib.SensorConfig, sensor_params: sensors_
     _, true_d2, static_d2 = perceived_nearest(robot, position, view_positions, present, scenario, robot_radius,
                                               search)
     static_clearance = jnp.where(jnp.any(scenario.static_cloud.mask), jnp.sqrt(static_d2),
-                                 jnp.asarray(metrics_lib.NO_DISTANCE, static_d2.dtype))
+                                 jnp.asarray(NO_DISTANCE, static_d2.dtype))
     return Perception(info, static_clearance, rows, true_d2 - delta**2)

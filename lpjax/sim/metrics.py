@@ -16,11 +16,11 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
+from lpjax.dynamics.geometry import NO_DISTANCE  # noqa: F401 (the metrics' empty minimum; re-exported)
+
 RUNNING, SUCCESS, COLLISION, DEADLOCK, NUMERICAL_FAILURE, PLANNING_FAILURE = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = ("running", "success", "collision", "deadlock", "numerical_failure", "planning_failure")
 
-#: Initial value of running minima [m]; reported as empty (NaN) when never updated.
-NO_DISTANCE = 1e9
 
 
 class RunMetrics(NamedTuple):

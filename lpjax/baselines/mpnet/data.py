@@ -26,6 +26,7 @@ from lpjax.baselines.mpnet.maps import (
     DiscMap,
     boundary_cloud,
     generate_map,
+    inflated_radii,  # noqa: F401 (used here and re-exported: it lived here)
     map_rng,
 )
 from lpjax.baselines.mpnet.rrt_star import (
@@ -55,11 +56,6 @@ class ExpertData(NamedTuple):
     clouds: np.ndarray
     paths: list
     attempted: int
-
-
-def inflated_radii(disc_map: DiscMap, margin: float = 0.0) -> np.ndarray:
-    """Collision radii (MAX_DISCS,): disc radius + robot radius + margin (padding slots: unused)."""
-    return disc_map.radii + ROBOT_RADIUS + margin
 
 
 def sample_free_point(rng: np.random.Generator, disc_map: DiscMap, margin: float) -> np.ndarray:

@@ -65,6 +65,11 @@ def make_map(centers, radii) -> DiscMap:
     return DiscMap(padded_centers, padded_radii, mask)
 
 
+def inflated_radii(disc_map: DiscMap, margin: float = 0.0) -> np.ndarray:
+    """Collision radii (MAX_DISCS,): disc radius + robot radius + margin (padding slots: unused)."""
+    return disc_map.radii + ROBOT_RADIUS + margin
+
+
 def with_robot_discs(disc_map: DiscMap, robot_positions, robot_radius: float = ROBOT_RADIUS) -> DiscMap:
     """``disc_map`` plus a disc of ``robot_radius`` at each of ``robot_positions`` (k, 2) [m]."""
     robots = np.asarray(robot_positions, dtype=np.float64).reshape(-1, 2)

@@ -47,8 +47,14 @@ from jax import Array
 
 from lpjax.baselines.mpnet import networks
 from lpjax.baselines.mpnet.collision import path_clearance_np, points_clearance_np, segment_free
-from lpjax.baselines.mpnet.data import inflated_radii
-from lpjax.baselines.mpnet.maps import WORKSPACE_LOWER, WORKSPACE_UPPER, DiscMap, boundary_cloud, with_robot_discs
+from lpjax.baselines.mpnet.maps import (
+    WORKSPACE_LOWER,
+    WORKSPACE_UPPER,
+    DiscMap,
+    boundary_cloud,
+    inflated_radii,
+    with_robot_discs,
+)
 from lpjax.baselines.mpnet.rrt_star import lazy_states_contraction
 
 
