@@ -24,6 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from lpjax.config.choices import (  # noqa: F401 (the choices of fidelity.hessian and cbf.*, declared there)
+    BARRIERS, HESSIANS, MULTI_COUNTS, MULTI_ORDERS, NEIGHBOR_MOTIONS, SAMPLING_MARGINS, SOFTMIN_CURVATURES,
+)
 from lpjax.sensing.cloud import PointCloud
 
 #: Squared distance reported for an empty cloud [m^2]: large but finite so nothing overflows.
@@ -76,28 +79,6 @@ def barrier_value(query: Array, cloud: PointCloud, delta: Array) -> Array:
     return jnp.min(squared_distances(query, cloud)) - delta**2
 
 
-HESSIANS = ("point", "plane")
-
-#: cbf.barrier: the nearest point's (the paper's), the composite soft-min over the cloud, one row per
-#: nearest obstacle (lpjax.barriers.composite).
-BARRIERS = ("nearest", "softmin", "multi")
-#: cbf.neighbor_motion: the other robots' points fixed over the step (the paper's), moving at their
-#: velocity, or moving at their velocity with each robot of a pair taking half of the pair's condition
-#: (reciprocal; :func:`force_cbf_rows`), or fixed but with delta grown by how far the other robot
-#: comes towards this one in a control step (margin; :func:`neighbor_margin_rows`).
-NEIGHBOR_MOTIONS = ("none", "velocity", "reciprocal", "margin")
-#: cbf.softmin_hessian: the soft-min row's Hessian -- each obstacle's own soft-min curvature without the
-#: transfer of weight between obstacles (default), or the exact one (lpjax.barriers.composite.softmin_rows).
-SOFTMIN_CURVATURES = ("obstacle", "exact")
-#: cbf.multi_count: rows of the multi barrier (the active-set QP enumerates 2^m active sets).
-MULTI_COUNTS = (2, 3, 4)
-#: cbf.multi_order: which obstacles get multi's m rows -- the m nearest (distance), or the m whose
-#: first-order condition h' + (alpha1 / 2) h is smallest among the nearest m + MULTI_EXTRA_SPHERES
-#: candidates (urgency: an obstacle approached fast enters the constraint before it is among the nearest).
-MULTI_ORDERS = ("distance", "urgency")
-#: cbf.sampling_margin: multi's rows keep delta from the samples (none) or from the sampled spheres
-#: (cover: lpjax.barriers.composite.cover_delta).
-SAMPLING_MARGINS = ("none", "cover")
 
 
 def barrier_analytic(

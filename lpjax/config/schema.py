@@ -8,8 +8,8 @@ metadata (:func:`key`); :func:`validate` checks a composed config against them a
 :func:`check_override` checks a command-line value (each element of a sweep list on its own)
 before anything is composed, so a bad value never reaches a compile.
 
-Nothing here starts JAX's backend (importing the modules whose choices it names does not): the
-``-m`` parent process validates with it before Hydra launchers start their jobs.
+Nothing here imports JAX (the choices are :mod:`lpjax.config.choices`'s): ``--help`` and validation stay
+instant, and the ``-m`` parent process validates with it before Hydra launchers start their jobs.
 """
 
 from __future__ import annotations
@@ -24,16 +24,16 @@ from typing import Any, Callable, List, Optional
 from hydra.core.config_store import ConfigStore
 from omegaconf import MISSING, OmegaConf
 
-from lpjax.barriers.point_cloud import (
-    BARRIERS, HESSIANS, MULTI_COUNTS, MULTI_ORDERS, NEIGHBOR_MOTIONS, SAMPLING_MARGINS, SOFTMIN_CURVATURES,
+# JAX-free, all of them (tests/config/test_layers.py checks it): the choices, the registry's names, the
+# families' numpy geometry and the threshold's formula
+from lpjax.config.choices import (
+    BARRIERS, DERIVATIVES, DTYPES, HESSIANS, HOLDS, MULTI_COUNTS, MULTI_ORDERS, NEAREST_SEARCHES, NEIGHBOR_MOTIONS,
+    ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, RULES, SAMPLING_MARGINS, SENSORS, SOFTMIN_CURVATURES,
+    YIELDING_ROBOTS,
 )
-from lpjax.liveness.pairwise import threshold_from_zeta
-from lpjax.liveness.hold import HOLDS
-from lpjax.liveness.robot_set import RULES
 from lpjax.controllers import METHODS
+from lpjax.liveness.threshold import threshold_from_zeta
 from lpjax.scenarios.families import FAMILIES, LayoutError, layout, layout_part
-from lpjax.sensing.sensors import SENSORS
-from lpjax.sim.types import DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS
 
 class ConfigError(ValueError):
     """A bad configuration value; its message is the one line shown to the user."""
@@ -291,8 +291,8 @@ class Sim:
     substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step")
     control_dt: float = key(0.02, gt=0, doc="[s] control period")
     order: str = key("sequential", choices=ORDERS)
-    dtype: str = key("float32", choices=("float32", "float64"))
-    nearest: str = key("matmul", choices=("direct", "matmul"),
+    dtype: str = key("float32", choices=DTYPES)
+    nearest: str = key("matmul", choices=NEAREST_SEARCHES,
                        doc="nearest-point and quadratic-fit computation (same results)")
     early_exit: bool = key(True, doc="stop a batch's step loop once all its runs have ended (same results); "
                                      "false: always sim.steps steps (lax.scan)")

@@ -10,8 +10,10 @@ file in ``conf/controller/`` that sets ``controller.method`` (new configuration 
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
-from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView  # noqa: F401 (re-exported)
+if TYPE_CHECKING:
+    from lpjax.controllers.base import Controller
 
 #: ``controller.method`` -> the module under lpjax.controllers that defines its ``CONTROLLER``.
 MODULES = {
@@ -32,3 +34,15 @@ def get(method: str) -> Controller:
     if method not in MODULES:
         raise ValueError(f"controller.method: {method!r} is not one of {METHODS}")
     return importlib.import_module(f"lpjax.controllers.{MODULES[method]}").CONTROLLER
+
+
+#: The interface's names, re-exported here from :mod:`lpjax.controllers.base` on first use: the registry's
+#: names (:data:`METHODS`, the choices of ``controller.method``) import without JAX, so the config layer
+#: validates a config without starting it.
+_BASE_NAMES = ("Command", "Controller", "Plan", "RobotView", "StepView")
+
+
+def __getattr__(name: str):
+    if name in _BASE_NAMES:
+        return getattr(importlib.import_module("lpjax.controllers.base"), name)
+    raise AttributeError(f"module 'lpjax.controllers' has no attribute {name!r}")

@@ -53,10 +53,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from lpjax.config.choices import HOLDS  # noqa: F401 (liveness.hold's choices, declared there)
 from lpjax.liveness.pairwise import liveness_angle, project_to_cone, speed_scale
-
-#: ``liveness.hold``'s choices.
-HOLDS = ("none", "angle", "passed")
 
 
 class HoldState(NamedTuple):

@@ -29,6 +29,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax.dynamics.geometry import safe_norm
+from lpjax.liveness.threshold import threshold_from_zeta  # noqa: F401 (re-exported; liveness.thresh default)
 
 
 def _safe_arccos(cosine: Array) -> Array:
@@ -64,13 +65,6 @@ def deadlock_flag(
     if approaching_only:
         flagged = flagged & (relative_position @ relative_velocity < 0)
     return flagged
-
-
-def threshold_from_zeta(zeta: float) -> float:
-    """The paper's ell_thresh = pi/4 - atan(1/zeta) (0.3218 for zeta = 2)."""
-    import math
-
-    return math.pi / 4 - math.atan(1.0 / zeta)
 
 
 class SpeedProjection(NamedTuple):

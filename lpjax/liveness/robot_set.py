@@ -67,11 +67,8 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from lpjax.config.choices import RULES  # noqa: F401 (liveness.rule's choices, declared there)
 from lpjax.solvers import linear_solve
-
-#: ``liveness.rule``'s choices: the pairwise rule (each robot the smallest factor of its flagged
-#: pairs, the paper's step as lpjax has it) and the k-robot set rule of this module.
-RULES = ("pairwise", "set")
 
 #: The orderings :func:`precedence` knows.
 ORDERINGS = ("speed", "index")

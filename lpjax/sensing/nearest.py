@@ -42,6 +42,7 @@ from jax import Array
 from jax.ad_checkpoint import checkpoint_name
 
 from lpjax.barriers.point_cloud import sum_of_squares
+from lpjax.config.choices import SEARCHES  # noqa: F401 (direct, matmul and the gradient mode's indexed; declared there)
 
 #: Squared distance of a masked slot [m^2] (the value :mod:`lpjax.barriers.point_cloud` uses).
 EMPTY_CLOUD_SQUARED_DISTANCE = 1e12
@@ -56,10 +57,6 @@ SCREEN_TOLERANCE_EPS = 16.0
 BLOCK = 32
 CANDIDATES = 2
 
-#: ``direct``: the straightforward search; ``matmul``: the screened one (same results; not
-#: reverse-differentiable); ``indexed``: matmul's slot with the point and distance recomputed
-#: differentiably (the gradient mode's; not a ``sim.nearest`` choice of the config).
-SEARCHES = ("direct", "matmul", "indexed")
 
 
 class Nearest(NamedTuple):

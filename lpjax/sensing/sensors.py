@@ -36,10 +36,9 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from lpjax.config.choices import SENSORS  # noqa: F401 (sensor.model's choices, declared there)
 from lpjax.sensing import raycast
 
-#: ``sensor.model``'s choices.
-SENSORS = ("exact", "lidar", "depth_camera")
 
 #: [m/s] below this speed the depth camera looks toward the goal instead of along the velocity.
 STILL_SPEED = 1e-3

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from lpjax.config import schema
+from lpjax.config import choices, schema
 from lpjax.dynamics.nominal import make_nominal_gains
 from lpjax.dynamics.plant import make_plant_params
 from lpjax import controllers
@@ -21,7 +21,8 @@ from lpjax.config.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-expo
 from lpjax.dynamics.tracking import make_tracking_gains
 from lpjax.sim.types import SimConfig, SimParams
 
-DTYPES = {"float32": jnp.float32, "float64": jnp.float64}
+#: ``sim.dtype`` (its choices: :data:`lpjax.config.choices.DTYPES`) -> the JAX float type.
+DTYPES = {name: getattr(jnp, name) for name in choices.DTYPES}
 
 
 def dtype_of(cfg: DictConfig):

@@ -16,22 +16,38 @@ from typing import NamedTuple
 import jax.numpy as jnp
 from jax import Array
 
-from lpjax.barriers import point_cloud as barrier_lib
-from lpjax.sensing import nearest as nearest_lib
 from lpjax.baselines import mpc_cbf as mpc_lib
 from lpjax.baselines import orca as orca_lib
-from lpjax.liveness.hold import HOLDS as LIVENESS_HOLDS
-from lpjax.liveness.robot_set import RULES as LIVENESS_RULES
+from lpjax.config import choices
+from lpjax.config.choices import (  # noqa: F401 (re-exported: the choices of sim.order and fidelity.*)
+    DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS,
+)
 from lpjax.dynamics.nominal import NominalGains
 from lpjax.dynamics.plant import PlantParams
 from lpjax.sensing.sensors import SensorConfig, SensorParams
 from lpjax.dynamics.tracking import TrackingGains
 
-ORDERS = ("sequential", "simultaneous")
-DERIVATIVES = ("analytic", "quadratic_fit")
-REFERENCE_TRAJECTORIES = ("goal_velocity", "rebuilt_cosine")
-PERTURBATIONS = ("speed_reference", "velocity_state")
-YIELDING_ROBOTS = ("slower", "lower_index")
+#: SimConfig's fields with declared choices -> (the config key they come from, its choices in
+#: :mod:`lpjax.config.choices`). The schema refuses a bad value of the key on the command line;
+#: this table lets a SimConfig built or replaced directly (tests, scripts, the gradient mode) refuse
+#: one too, from the same declarations. ``nearest`` also takes the gradient mode's ``indexed``.
+CHOICE_FIELDS = {
+    "order": ("sim.order", choices.ORDERS),
+    "nearest": ("sim.nearest", choices.SEARCHES),
+    "derivatives": ("fidelity.derivatives", choices.DERIVATIVES),
+    "hessian": ("fidelity.hessian", choices.HESSIANS),
+    "reference_trajectory": ("fidelity.reference_trajectory", choices.REFERENCE_TRAJECTORIES),
+    "perturbation": ("fidelity.perturbation", choices.PERTURBATIONS),
+    "yielding_robot": ("fidelity.yielding_robot", choices.YIELDING_ROBOTS),
+    "liveness_hold": ("liveness.hold", choices.HOLDS),
+    "liveness_rule": ("liveness.rule", choices.RULES),
+    "barrier": ("cbf.barrier", choices.BARRIERS),
+    "neighbor_motion": ("cbf.neighbor_motion", choices.NEIGHBOR_MOTIONS),
+    "softmin_hessian": ("cbf.softmin_hessian", choices.SOFTMIN_CURVATURES),
+    "multi_count": ("cbf.multi_count", choices.MULTI_COUNTS),
+    "multi_order": ("cbf.multi_order", choices.MULTI_ORDERS),
+    "sampling_margin": ("cbf.sampling_margin", choices.SAMPLING_MARGINS),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,44 +102,15 @@ class SimConfig:
     sensor: SensorConfig = SensorConfig()
 
     def __post_init__(self):
-        if self.order not in ORDERS:
-            raise ValueError(f"sim.order: {self.order!r} is not one of {ORDERS}")
-        if self.derivatives not in DERIVATIVES:
-            raise ValueError(f"fidelity.derivatives: {self.derivatives!r} is not one of {DERIVATIVES}")
-        if self.hessian not in barrier_lib.HESSIANS:
-            raise ValueError(f"fidelity.hessian: {self.hessian!r} is not one of {barrier_lib.HESSIANS}")
-        for key, value, allowed in (
-            ("fidelity.reference_trajectory", self.reference_trajectory, REFERENCE_TRAJECTORIES),
-            ("fidelity.perturbation", self.perturbation, PERTURBATIONS),
-            ("fidelity.yielding_robot", self.yielding_robot, YIELDING_ROBOTS),
-            ("liveness.hold", self.liveness_hold, LIVENESS_HOLDS),
-            ("liveness.rule", self.liveness_rule, LIVENESS_RULES),
-        ):
-            if value not in allowed:
-                raise ValueError(f"{key}: {value!r} is not one of {allowed}")
+        for name, (key, allowed) in CHOICE_FIELDS.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{key}: {getattr(self, name)!r} is not one of {allowed}")
         if self.liveness_rule == "set":  # the set rule's projection acts through the reference speed, per step
             for key, value, needed in (("liveness.hold", self.liveness_hold, "none"),
                                        ("fidelity.perturbation", self.perturbation, "speed_reference"),
                                        ("sensitivity.relax", self.relax, False)):
                 if value != needed:
                     raise ValueError(f"liveness.rule=set: needs {key}={needed} (got {value!r})")
-        if self.nearest not in nearest_lib.SEARCHES:
-            raise ValueError(f"sim.nearest: {self.nearest!r} is not one of {nearest_lib.SEARCHES}")
-        if self.barrier not in barrier_lib.BARRIERS:
-            raise ValueError(f"cbf.barrier: {self.barrier!r} is not one of {barrier_lib.BARRIERS}")
-        if self.neighbor_motion not in barrier_lib.NEIGHBOR_MOTIONS:
-            raise ValueError(f"cbf.neighbor_motion: {self.neighbor_motion!r} is not one of "
-                             f"{barrier_lib.NEIGHBOR_MOTIONS}")
-        if self.softmin_hessian not in barrier_lib.SOFTMIN_CURVATURES:
-            raise ValueError(f"cbf.softmin_hessian: {self.softmin_hessian!r} is not one of "
-                             f"{barrier_lib.SOFTMIN_CURVATURES}")
-        if self.multi_count not in barrier_lib.MULTI_COUNTS:
-            raise ValueError(f"cbf.multi_count: {self.multi_count!r} is not one of {barrier_lib.MULTI_COUNTS}")
-        if self.multi_order not in barrier_lib.MULTI_ORDERS:
-            raise ValueError(f"cbf.multi_order: {self.multi_order!r} is not one of {barrier_lib.MULTI_ORDERS}")
-        if self.sampling_margin not in barrier_lib.SAMPLING_MARGINS:
-            raise ValueError(f"cbf.sampling_margin: {self.sampling_margin!r} is not one of "
-                             f"{barrier_lib.SAMPLING_MARGINS}")
         if self.barrier != "nearest" and self.derivatives != "analytic":
             raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
                              "is the nearest-point barrier's)")
