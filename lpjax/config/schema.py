@@ -1,8 +1,10 @@
 """The configuration schema: every key, its type, default, range or choices, in one table.
 
-The dataclasses below are the single source of truth for the config tree. They are registered
-in Hydra's ConfigStore as ``lpjax_schema`` and are the first entry of ``conf/config.yaml``'s
-defaults, so composition is type-checked by OmegaConf and a key that is not here cannot be set
+The dataclasses below are the single source of truth for the config tree: every key's type, default,
+range or choices, unit and meaning (``doc``), static or dynamic. They are registered in Hydra's
+ConfigStore as ``lpjax_schema`` and are the first entry of ``conf/config.yaml``'s defaults (which
+repeats none of these defaults; the presets of ``conf/<group>/`` set what their choice changes), so
+composition is type-checked by OmegaConf and a key that is not here cannot be set
 without ``+`` (and is then rejected by :func:`validate`). Ranges and choices live in each field's
 metadata (:func:`key`); :func:`validate` checks a composed config against them and
 :func:`check_override` checks a command-line value (each element of a sweep list on its own)
@@ -229,15 +231,16 @@ class Mpc:
 
     dt: float = key(0.2, gt=0, dynamic=True, doc="[s] prediction step")
     horizon: int = key(8, ge=1, doc="prediction steps N (static)")
-    gamma: float = key(0.4, gt=0, le=1, dynamic=True, doc="DCBF decay rate")
+    gamma: float = key(0.4, gt=0, le=1, dynamic=True, doc="DCBF decay rate: h(x_{k+1}) >= (1 - gamma) h(x_k)")
     state_weight: float = key(10.0, ge=0, dynamic=True, doc="Q = state_weight I4")
     terminal_weight: float = key(100.0, ge=0, dynamic=True, doc="P = terminal_weight I4")
     input_weight: float = key(1.0, gt=0, dynamic=True, doc="R = input_weight I2")
     max_acceleration: float = key(1.0, gt=0, dynamic=True, doc="[m/s^2] per axis")
     max_speed: float = key(1.0, gt=0, dynamic=True, doc="[m/s] per axis")
-    slack_linear: float = key(1.0e4, gt=0, dynamic=True, doc="exact-penalty weight on the DCBF slacks")
+    slack_linear: float = key(1.0e4, gt=0, dynamic=True, doc="exact-penalty weight on the DCBF slacks (s > 0 only "
+                                                             "when the hard DCBF is infeasible)")
     slack_quadratic: float = key(1.0e2, gt=0, dynamic=True, doc="quadratic weight on the DCBF slacks")
-    sqp_iterations: int = key(3, ge=1, doc="SQP iterations per control step (static)")
+    sqp_iterations: int = key(3, ge=1, doc="SQP iterations per control step, in lockstep over the batch (static)")
     qp_iterations: int = key(20, ge=1, doc="interior-point iterations per QP (static)")
 
 
@@ -245,12 +248,14 @@ class Mpc:
 class Mpnet:
     """MPNet's parameters (``controller=mpnet``; lpjax.baselines.mpnet)."""
 
-    weights: Optional[str] = key(None, doc="trained weights (.npz); null: the committed ones")
+    weights: Optional[str] = key(None, doc="trained weights (.npz from python -m lpjax.baselines.mpnet.train); "
+                                           "null: the committed ones")
     growth_steps: int = key(80, ge=1, doc="states per bidirectional growth (static)")
     replan_rounds: int = key(10, ge=0, doc="neural replanning rounds (static)")
     margin: float = key(0.0, ge=0, doc="[m] clearance required beyond the collision radius (static)")
-    max_states: int = key(16, ge=2, doc="padded path length (static)")
-    lookahead: float = key(0.4, gt=0, dynamic=True, doc="[m] pure-pursuit lookahead along the path")
+    max_states: int = key(16, ge=2, doc="padded path length (the longest plan measured: 4 states; static)")
+    lookahead: float = key(0.4, gt=0, dynamic=True, doc="[m] pure-pursuit lookahead along the path (the nominal LQR "
+                                                        "pulls toward its closest point)")
 
 
 @dataclass
@@ -263,7 +268,8 @@ class Orca:
     max_neighbors: int = key(10, ge=1, doc="neighbour slots (static)")
     time_horizon: float = key(5.0, gt=0, dynamic=True, doc="[s] agents")
     time_horizon_obst: float = key(5.0, gt=0, dynamic=True, doc="[s] obstacles")
-    polygon_sides: int = key(16, ge=3, doc="sides of the circumscribed polygon of each obstacle sphere (static)")
+    polygon_sides: int = key(16, ge=3, doc="sides of the circumscribed regular polygon by which each obstacle sphere "
+                                           "enters (static)")
 
 
 @dataclass
@@ -288,12 +294,18 @@ class FidelitySchema:
 @dataclass
 class Sim:
     steps: int = key(400, ge=1, doc="control steps per run")
-    substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step")
-    control_dt: float = key(0.02, gt=0, doc="[s] control period")
-    order: str = key("sequential", choices=ORDERS)
-    dtype: str = key("float32", choices=DTYPES)
+    substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step (sub-step = sim.control_dt / sim.substeps)")
+    control_dt: float = key(0.02, gt=0, dynamic=True,
+                            doc="[s] control period (sub-step = sim.control_dt / sim.substeps); a traced value: "
+                                "the step clock, the plant's sub-step, ORCA's and the MPC's time steps")
+    order: str = key("sequential", choices=ORDERS,
+                     doc="sequential: the paper's, robot i sees the robots before it already moved this step; "
+                         "simultaneous: every robot sees the step-start states")
+    dtype: str = key("float32", choices=DTYPES, doc="the float type of every traced array (every number key's "
+                                                    "value must fit it)")
     nearest: str = key("matmul", choices=NEAREST_SEARCHES,
-                       doc="nearest-point and quadratic-fit computation (same results)")
+                       doc="nearest-point search and quadratic-fit samples: matmul (matrix-product screened and "
+                           "pruned) or direct; the same results")
     early_exit: bool = key(True, doc="stop a batch's step loop once all its runs have ended (same results); "
                                      "false: always sim.steps steps (lax.scan)")
 
@@ -301,31 +313,37 @@ class Sim:
 @dataclass
 class Plant:
     mass: float = key(0.92, gt=0, dynamic=True, doc="[kg]")
-    inertia: Any = key(0.0023, check=_inertia, dynamic=True, doc="[kg m^2]")
+    inertia: Any = key(0.0023, check=_inertia, dynamic=True, doc="[kg m^2] a number (times I3) or a 3x3 matrix")
     gravity: float = key(9.81, ge=0, dynamic=True, doc="[m/s^2]")
 
 
 @dataclass
 class Nominal:
-    preferred_speed: float = key(1.0, ge=0, dynamic=True, doc="[m/s]")
-    taper_distance: float = key(0.5, gt=0, dynamic=True, doc="[m]")
-    state_weight: float = key(1.0, gt=0, dynamic=True)
-    input_weight: float = key(1.0, gt=0, dynamic=True)
-    reference_end_time: float = key(20.0, dynamic=True, doc="[s] rebuilt cosine reference: Ts = (end - t) / divisor")
-    reference_horizon_divisor: float = key(4.0, gt=0, dynamic=True)
+    preferred_speed: float = key(1.0, ge=0, dynamic=True, doc="[m/s] speed of the goal-velocity reference")
+    taper_distance: float = key(0.5, gt=0, dynamic=True,
+                                doc="[m] the reference speed tapers linearly inside this distance of the goal")
+    state_weight: float = key(1.0, gt=0, dynamic=True, doc="LQR Q = state_weight I6")
+    input_weight: float = key(1.0, gt=0, dynamic=True, doc="LQR R = input_weight I3")
+    reference_end_time: float = key(20.0, dynamic=True, doc="[s] rebuilt cosine reference "
+                                                           "(fidelity.reference_trajectory=rebuilt_cosine): "
+                                                           "horizon Ts = (reference_end_time - t) / "
+                                                           "reference_horizon_divisor")
+    reference_horizon_divisor: float = key(4.0, gt=0, dynamic=True, doc="the rebuilt cosine reference's divisor of "
+                                                                        "the remaining time (above)")
 
 
 @dataclass
 class Tracking:
-    attitude_gain: float = key(0.08, ge=0, dynamic=True)
-    rate_gain: float = key(0.02, ge=0, dynamic=True)
+    attitude_gain: float = key(0.08, ge=0, dynamic=True, doc="[N m / rad] K_R of the force tracking's moment "
+                                                            "M = -K_R e_R - K_omega e_omega + omega x I omega")
+    rate_gain: float = key(0.02, ge=0, dynamic=True, doc="[N m s / rad] K_omega (above)")
 
 
 @dataclass
 class Cbf:
-    delta: float = key(0.1, gt=0, dynamic=True, doc="[m] safety distance")
-    alpha0: float = key(4.0, ge=0, dynamic=True, doc="[1/s^2]")
-    alpha1: float = key(4.0, ge=0, dynamic=True, doc="[1/s]")
+    delta: float = key(0.1, gt=0, dynamic=True, doc="[m] safety distance in h = min |q - p|^2 - delta^2")
+    alpha0: float = key(4.0, ge=0, dynamic=True, doc="[1/s^2] the CBF condition h'' + alpha1 h' + alpha0 h >= 0")
+    alpha1: float = key(4.0, ge=0, dynamic=True, doc="[1/s] (above)")
     barrier: str = key("nearest", choices=BARRIERS,
                        doc="what the CBF constraint is built from (lpjax.barriers.composite; static): nearest: "
                            "the nearest point (the paper's); softmin: h = -(1/kappa) log sum_j exp(-kappa h_j) over "
@@ -361,10 +379,14 @@ class Cbf:
 
 @dataclass
 class Liveness:
-    zeta: float = key(2.0, ge=1, dynamic=True, doc="required speed ratio")
-    thresh: float = key("${lpjax.thresh_from_zeta:${liveness.zeta}}", ge=0, le=math.pi, dynamic=True, doc="[rad]")
-    epsilon: float = key(1.0e-8, gt=0, dynamic=True)
-    speed_floor: float = key(1.0e-3, ge=0, dynamic=True, doc="[m/s]")
+    zeta: float = key(2.0, ge=1, dynamic=True, doc="required speed ratio of a flagged pair, fast / slow")
+    thresh: float = key("${lpjax.thresh_from_zeta:${liveness.zeta}}", ge=0, le=math.pi, dynamic=True,
+                        doc="[rad] a pair is flagged when its liveness angle ell <= thresh; unless set, the "
+                            "paper's pi/4 - atan(1/zeta)")
+    epsilon: float = key(1.0e-8, gt=0, dynamic=True,
+                         doc="[m^2/s] the liveness angle's epsilon: cos theta = <dp, dv> / (|dp| |dv| + epsilon)")
+    speed_floor: float = key(1.0e-3, ge=0, dynamic=True, doc="[m/s] below this speed a robot's speed is not "
+                                                            "scaled")
     hold: str = key("none", choices=HOLDS,
                     doc="keep a flagged pair yielding, roles fixed, until released (lpjax.liveness.hold; "
                         "controller livepoint with controller.liveness; static): none: the paper's per-step "
@@ -396,8 +418,11 @@ class Sensor:
                      doc="the sensor model (static): exact: every sphere sampled on a grid, seen through walls "
                          "(the paper's); lidar: a ray-cast scanner; depth_camera: a ray-cast pinhole camera along "
                          "the direction of motion")
-    point_budget: int = key(10000, ge=1, doc="points shared among the spheres one robot sees")
-    robot_radius: float = key(0.1, gt=0, dynamic=True, doc="[m]")
+    point_budget: int = key(10000, ge=1, doc="points shared among the spheres one robot sees (released code: "
+                                             "10000)")
+    robot_radius: float = key(0.1, gt=0, dynamic=True,
+                              doc="[m] radius of the sphere by which robots see each other, and of the body in the "
+                                  "obstacle-contact test")
     horizontal_beams: int = key(360, ge=1, doc="lidar: beams per turn (static)")
     channels: int = key(1, ge=1, doc="lidar: vertical channels (static; 1: the horizontal plane)")
     vertical_fov: float = key(30.0, ge=0, le=180, doc="[deg] lidar: the channels' elevations span it (static)")
@@ -414,23 +439,30 @@ class Sensor:
 
 @dataclass
 class Metrics:
-    arrival_radius: float = key(0.1, gt=0, dynamic=True, doc="[m]")
-    collision_distance: float = key(0.2, ge=0, dynamic=True, doc="[m]")
+    arrival_radius: float = key(0.1, gt=0, dynamic=True, doc="[m] a robot this close to its goal has arrived and is "
+                                                            "removed")
+    collision_distance: float = key(0.2, ge=0, dynamic=True, doc="[m] centre distance below which two robots "
+                                                                 "collide")
     contact_tolerance: float = key(0.0, ge=0, dynamic=True,
-                                   doc="[m] contact counts as a collision only this far inside")
+                                   doc="[m] a contact counts as a collision only this far inside (robot-robot and "
+                                       "robot-obstacle); 0: the released code's strict test")
 
 
 @dataclass
 class Mc:
     runs: int = key(255, ge=1, doc="perturbed runs per grid point; run 0, the nominal, is added: "
                                    "mc.runs=N runs N + 1")
-    seed: int = key(0, ge=0, le=2**32 - 1, dynamic=True)
-    init_noise: float = key(0.02, ge=0, dynamic=True, doc="[m] std of the start jitter")
+    seed: int = key(0, ge=0, le=2**32 - 1, dynamic=True,
+                    doc="the sweep's seed: run i's start jitter (and a ray sensor's noise) from (seed, i)")
+    init_noise: float = key(0.02, ge=0, dynamic=True, doc="[m] std of the start jitter (x, y)")
     chunk: int = key(256, ge=1, doc="runs per compiled batch")
     shard: Optional[str] = key(None, check=_shard, allowed="null or 'i/n' with integers 0 <= i < n",
-                               doc="run only the runs with index % n == i of every grid point")
+                               doc="run only the runs with index % n == i of every grid point (merge: python -m "
+                                   "lpjax.merge)")
     devices: int = key(0, ge=0, doc="JAX devices to shard a chunk over (0: all local devices)")
-    compile_cache: Optional[str] = key("~/.cache/lpjax/jax-cache", doc="JAX persistent compilation cache (null: off)")
+    compile_cache: Optional[str] = key("${oc.env:LPJAX_COMPILE_CACHE,'~/.cache/lpjax/jax-cache'}",
+                                       doc="JAX persistent compilation cache: $LPJAX_COMPILE_CACHE if set, else "
+                                           "~/.cache/lpjax/jax-cache (null: off)")
 
 
 @dataclass
@@ -467,7 +499,7 @@ class ConfigSchema:
     metrics: Metrics = field(default_factory=Metrics)
     mc: Mc = field(default_factory=Mc)
     sensitivity: Sensitivity = field(default_factory=Sensitivity)
-    record: List[int] = key([], check=_run_indices, doc="run indices whose trajectories are kept")
+    record: List[int] = key([], check=_run_indices, doc="run indices whose trajectories are kept and plotted")
     plots: bool = key(False, doc="write the figures (lpjax.figures.plots, docs/figures.md) beside the results at the end")
 
 

@@ -8,7 +8,7 @@ first thing). It
   default devices and nothing CPU-specific is forced; ``devices=0`` then means all of them.
 - turns on JAX's persistent compilation cache (``jax_compilation_cache_dir``), so a sweep started as
   a separate process with the same static configuration loads its program instead of compiling it.
-  Default location (``mc.compile_cache`` in ``conf/config.yaml``): ``$LPJAX_COMPILE_CACHE`` if set,
+  Default location (``mc.compile_cache``'s default, :mod:`lpjax.config.schema`): ``$LPJAX_COMPILE_CACHE`` if set,
   else ``~/.cache/lpjax/jax-cache``; ``compile_cache=None`` or ``""`` turns it off.
 
 - turns on double precision (``jax_enable_x64``) when a config asks for ``sim.dtype=float64``:

@@ -230,7 +230,8 @@ class Records:
     it): ``point[j]`` is its grid point, ``run[j]`` its index within the point (0 = nominal),
     ``seed[j]`` its seed, ``rows.iloc[j]`` its row of :attr:`Results.runs`. Axis ``step`` is the
     control step t = 0 … sim.steps − 1: each array holds the value at the *end* of step t, at
-    ``time[t]`` = (t + 1) · sim.control_dt [s]. Axis ``robot`` is the scenario's order
+    ``time[t]`` = (t + 1) · sim.control_dt [s] (the group's first point's: ``sim.control_dt`` is dynamic, so
+    points that differ in it share a group; each run's own times are its rows' columns). Axis ``robot`` is the scenario's order
     (``robot[i]`` its name, with the paper's label), axis ``xyz`` is (x, y, z). :attr:`DIMS` names
     each array's axes. Floats are in ``sim.dtype``, as the rollout computed them (the values
     trajectories.npz holds).
