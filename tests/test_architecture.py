@@ -86,7 +86,7 @@ def test_rollout_names_no_control_method():
     lpjax/rollout.py, code, strings or comments."""
     from lpjax.controllers import METHODS
 
-    text = (PACKAGE / "rollout.py").read_text().lower()
+    text = (PACKAGE / "sim" / "rollout.py").read_text().lower()
     names = set(METHODS) | {"mpc", "rvo2", "orca", "mpnet", "livepoint", "lol", "single"}
     found = sorted(n for n in names if re.search(rf"(?<![a-z0-9]){re.escape(n)}(?![a-z0-9])", text))
     assert not found, found

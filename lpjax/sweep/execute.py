@@ -517,8 +517,8 @@ def provenance(command: str | None = None) -> dict:
 
     from lpjax.version import __version__
 
-    # this module's directory is the package's: its parent is the checkout's top
-    commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    # this module is lpjax/sweep/execute.py: the checkout's top is three levels up
+    commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     argv = list(sys.argv)
     program = "python -m lpjax.sweep" if argv and argv[0].endswith(os.path.join("lpjax", "sweep.py")) else \
         (argv[0] if argv else "")
