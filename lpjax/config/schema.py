@@ -20,6 +20,7 @@ import dataclasses
 import difflib
 import functools
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any, Callable, List, Optional
 
@@ -770,6 +771,7 @@ def validate(cfg) -> None:
         data = cfg
     data = {k: v for k, v in data.items() if k != "hydra"}
     _check_node(data, "")
+    check_dtype_range(data)
     # structure across keys
     starts, goals = data["scenario"]["starts"], data["scenario"]["goals"]
     if len(goals) != len(starts) or len(goals[0]) != len(starts[0]):
@@ -846,6 +848,50 @@ def validate(cfg) -> None:
     runs = data["mc"]["runs"]
     if any(r > runs for r in data["record"]):
         raise ConfigError(error_line("record", data["record"], f"a list of run indices in [0, mc.runs={runs}]"))
+
+
+#: ``sim.dtype`` -> (its smallest normal, its largest finite) magnitude: a number beyond the largest
+#: overflows to inf in the run, a nonzero one below the smallest normal is a subnormal that XLA's CPU
+#: code flushes to 0 (a key > 0 would be 0).
+FLOAT_RANGES = {"float32": (2.0 ** -126, (2.0 - 2.0 ** -23) * 2.0 ** 127),
+                "float64": (sys.float_info.min, sys.float_info.max)}
+
+#: The structure checks of the keys whose numbers become arrays of ``sim.dtype`` besides the float keys:
+#: points, radii, the inertia, the region's corners.
+_ARRAY_CHECKS = (_points, _maybe_empty_points, _radii, _inertia, _box_corner)
+
+
+def _numbers(value):
+    """Every number in ``value`` (a number or nested lists), bools excluded."""
+    if isinstance(value, list):
+        for item in value:
+            yield from _numbers(item)
+    elif _is_number(value):
+        yield value
+
+
+def check_dtype_range(data: dict) -> None:
+    """Every number that reaches a traced array fits ``sim.dtype``: 0, +-inf where the key allows it
+    (``infinite=True``, the region's corners; :func:`value_error` decided that), or a magnitude in
+    :data:`FLOAT_RANGES` (``liveness.zeta=1e308`` is a valid ratio but inf in float32). ``data``: a
+    composed config (plain dict) whose keys :func:`value_error` has checked. Raises
+    :class:`ConfigError` with one line naming the key, the value and what is allowed."""
+    dtype = data["sim"]["dtype"]
+    smallest, largest = FLOAT_RANGES[dtype]
+    for name, spec in KEYS.items():
+        if spec.kind != "float" and spec.meta.get("check") not in _ARRAY_CHECKS:
+            continue  # strings, bools, counts and indices: no float array
+        value = data
+        for part in name.split("."):
+            value = value[part]
+        for number in _numbers(value):
+            if number == 0 or (isinstance(number, float) and math.isinf(number)):
+                continue
+            if not smallest <= abs(number) <= largest:
+                infinite = ", +-inf" if spec.meta.get("infinite") or spec.meta.get("check") is _box_corner else ""
+                held = f"|x| in [{smallest:.6g}, {largest:.6g}], 0{infinite}"
+                raise ConfigError(error_line(name, value, f"{spec.allowed()} that {dtype} holds (sim.dtype={dtype}: "
+                                                          f"{held})"))
 
 
 def _check_sensor(data) -> None:

@@ -9,6 +9,7 @@ import pytest
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 
+from helpers import compose_config
 from lpjax.engine import batching
 from lpjax.config import schema
 from lpjax.sweep import execute as sweep
@@ -79,6 +80,11 @@ INVALID = [
     (["scenario=forest", "scenario.obstacles.radii=[0.25,0.25]"], "scenario.obstacles.radii", "[0.25, 0.25]"),
     (["mc.runs=3", "record=[0,9]"], "record", "[0, 9]"),
     (["liveness.thresh=[0.1"], "liveness.thresh", "[0.1"),
+    # values must fit sim.dtype (float32 by default): within the key's range, but inf or 0 in the run
+    (["liveness.zeta=1e308"], "liveness.zeta", "1e+308"),
+    (["nominal.reference_end_time=-1e39"], "nominal.reference_end_time", "-1e+39"),
+    (["cbf.delta=1e-40"], "cbf.delta", "1e-40"),
+    (["liveness.release_distance=1e39"], "liveness.release_distance", "1e+39"),
     # sensors (lpjax.sensing.sensors)
     (["sensor=sonar"], "sensor", "sonar"),
     (["sensor.model=sonar"], "sensor.model", "sonar"),
@@ -162,3 +168,16 @@ def test_messages_name_the_allowed_values():
     schema.check_override("mc.compile_cache", [None])
     schema.check_override("mc.shard", ["1/3"])
     schema.check_override("hydra.run.dir", ["anything"])
+
+
+def test_values_must_fit_the_dtype():
+    """float32 holds 3.4e38 at most and flushes nonzero magnitudes below 1.2e-38 to 0; float64 holds
+    1e308; +-inf only where the key allows it."""
+    with pytest.raises(schema.ConfigError, match=r"^liveness.zeta=1e\+308: must be a finite number >= 1 that float32 "
+                                                 r"holds \(sim.dtype=float32: \|x\| in \[1.17549e-38, 3.40282e\+38\], 0\)$"):
+        compose_config("liveness.zeta=1e308")
+    compose_config("liveness.zeta=1e308", "sim.dtype=float64")
+    compose_config("liveness.zeta=3e38", "cbf.delta=2e-38")
+    with pytest.raises(schema.ConfigError, match=r"^scenario.starts=.*1e\+39.*float32 holds"):
+        compose_config("scenario=forest", "scenario.starts=[[1e39,0]]")
+    compose_config("sensor=lidar", "sensor.range=inf", "liveness.release_distance=inf")
