@@ -12,7 +12,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from lpjax.config import choices, schema
-from lpjax.dynamics.nominal import make_nominal_gains
+from lpjax.dynamics.nominal import NominalGains, lqr_gains
 from lpjax.dynamics.plant import make_plant_params
 from lpjax import controllers
 from lpjax.scenarios.scene import Scenario, make_scenario, obstacle_spheres
@@ -144,6 +144,37 @@ def mpc_params(cfg: DictConfig, dtype):
                            slack_linear=float(m.slack_linear), slack_quadratic=float(m.slack_quadratic), dtype=dtype)
 
 
+def _lqr_gains(cfg: DictConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The nominal LQR gains (Kp, Kd) of ``plant.mass``, ``nominal.state_weight`` and ``nominal.input_weight``
+    (lpjax.dynamics.nominal.lqr_gains). Values the schema allows can be too extreme for scipy's Riccati solver
+    (plant.mass=1e30): a :class:`ConfigError`, one line naming the three keys, instead of its traceback."""
+    mass, q, r = float(cfg.plant.mass), float(cfg.nominal.state_weight), float(cfg.nominal.input_weight)
+    try:
+        kp, kd = lqr_gains(mass, q, r)
+    except ValueError as error:  # numpy's LinAlgError is one
+        raised = error
+    else:
+        if np.isfinite(kp).all() and np.isfinite(kd).all():
+            return kp, kd
+        raised = ValueError("non-finite gains")
+    reason = (str(raised).strip().splitlines() or [type(raised).__name__])[0]
+    raise ConfigError(f"plant.mass={mass:g}, nominal.state_weight={q:g}, nominal.input_weight={r:g}: must have finite "
+                      f"nominal LQR gains (scipy's Riccati solver: {reason})")
+
+
+def nominal_gains(cfg: DictConfig, dtype) -> NominalGains:
+    """The nominal controller's LQR gains in ``dtype`` (:func:`_lqr_gains`; raises :class:`ConfigError`)."""
+    kp, kd = _lqr_gains(cfg)
+    return NominalGains(jnp.asarray(kp, dtype), jnp.asarray(kd, dtype))
+
+
+def check_host_maps(cfg: DictConfig) -> None:
+    """Refuse, before anything is written or compiled, a validated config whose host-side maps to the
+    simulator's trees have no finite result (the nominal LQR gains); raises :class:`ConfigError`.
+    Starts no JAX backend (numpy and scipy only)."""
+    _lqr_gains(cfg)
+
+
 def sim_params_from_config(cfg: DictConfig) -> SimParams:
     dtype = dtype_of(cfg)
 
@@ -160,7 +191,7 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
     )
     return SimParams(
         plant=plant,
-        nominal_gains=make_nominal_gains(cfg.plant.mass, cfg.nominal.state_weight, cfg.nominal.input_weight, dtype),
+        nominal_gains=nominal_gains(cfg, dtype),
         tracking_gains=make_tracking_gains(cfg.tracking.attitude_gain, cfg.tracking.rate_gain, dtype),
         delta=scalar(cfg.cbf.delta),
         alpha0=scalar(cfg.cbf.alpha0),

@@ -327,11 +327,15 @@ class SweepSetup:
 
 def plan_sweep(points: list[GridPoint]) -> SweepSetup:
     """Compose and validate every grid point (:func:`compose_points`), refuse several shards in one
-    process, group the points by static signature (:func:`plan_groups`). Raises ConfigError before
-    anything compiles."""
+    process, check the host-side maps to the simulator's trees (the nominal LQR gains), group the points
+    by static signature (:func:`plan_groups`). Raises ConfigError before anything compiles or is written."""
     from lpjax.config.schema import ConfigError
+    # (imported here: it imports JAX, which the help path of this module must not; it starts no backend)
+    from lpjax.sim.from_config import check_host_maps
 
     configs = compose_points(points)
+    for cfg, _ in configs:
+        check_host_maps(cfg)
     shards = {cfg.mc.shard for cfg, _ in configs}
     if len(shards) > 1:
         raise ConfigError(f"mc.shard={','.join(sorted(map(str, shards)))}: must be one value per process; "

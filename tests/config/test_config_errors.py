@@ -85,6 +85,9 @@ INVALID = [
     (["nominal.reference_end_time=-1e39"], "nominal.reference_end_time", "-1e+39"),
     (["cbf.delta=1e-40"], "cbf.delta", "1e-40"),
     (["liveness.release_distance=1e39"], "liveness.release_distance", "1e+39"),
+    # valid values that scipy's Riccati solver cannot take (the nominal LQR gains)
+    (["plant.mass=1e30"], "plant.mass", "1e+30"),
+    (["plant.mass=1e-30", "nominal.input_weight=2"], "plant.mass", "1e-30"),
     # sensors (lpjax.sensing.sensors)
     (["sensor=sonar"], "sensor", "sonar"),
     (["sensor.model=sonar"], "sensor.model", "sonar"),
@@ -173,8 +176,9 @@ def test_messages_name_the_allowed_values():
 def test_values_must_fit_the_dtype():
     """float32 holds 3.4e38 at most and flushes nonzero magnitudes below 1.2e-38 to 0; float64 holds
     1e308; +-inf only where the key allows it."""
-    with pytest.raises(schema.ConfigError, match=r"^liveness.zeta=1e\+308: must be a finite number >= 1 that float32 "
-                                                 r"holds \(sim.dtype=float32: \|x\| in \[1.17549e-38, 3.40282e\+38\], 0\)$"):
+    with pytest.raises(schema.ConfigError, match=r"^liveness.zeta=1e\+308: must be a finite number >= 1 that "
+                                                 r"float32 holds \(sim.dtype=float32: \|x\| in "
+                                                 r"\[1.17549e-38, 3.40282e\+38\], 0\)$"):
         compose_config("liveness.zeta=1e308")
     compose_config("liveness.zeta=1e308", "sim.dtype=float64")
     compose_config("liveness.zeta=3e38", "cbf.delta=2e-38")
