@@ -5,12 +5,17 @@ that implement each choice import their tuple from here (``lpjax.barriers.point_
 this module's :data:`BARRIERS`), so the set of allowed values and the code that dispatches on them
 cannot drift apart, and validating a config never starts JAX.
 
-``controller.method``'s choices are the registry's (:data:`lpjax.controllers.METHODS`, one line per
-method there) and ``scenario.family``'s the families' (:data:`lpjax.scenarios.families.FAMILIES`):
-both modules are JAX-free, and a new method or family is declared where it is implemented.
+``scenario.family``'s choices are the families' (:data:`lpjax.scenarios.families.FAMILIES`, numpy
+only): a new family is declared where its geometry is.
 """
 
 from __future__ import annotations
+
+# --- controller.* --------------------------------------------------------------------------------
+
+#: ``controller.method``: the control methods, each the module of that name under lpjax/controllers/
+#: (:data:`lpjax.controllers.MODULES`; adding a method: lpjax/controllers/__init__.py's docstring).
+METHODS = ("livepoint", "lol", "single", "orca", "mpc_cbf", "mpnet")
 
 # --- sim.* ---------------------------------------------------------------------------------------
 

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax.dynamics.geometry import safe_norm
-from lpjax.liveness.threshold import threshold_from_zeta  # noqa: F401 (re-exported; liveness.thresh default)
+from lpjax.config.derived import threshold_from_zeta  # noqa: F401 (re-exported; liveness.thresh default)
 
 
 def _safe_arccos(cosine: Array) -> Array:

@@ -6,8 +6,6 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 from lpjax.config import choices, schema
 
 #: The config layer's modules (lpjax/config/).
@@ -44,23 +42,23 @@ def _imported(importtime_stderr: str) -> set:
             if line.startswith("import time:") and "|" in line}
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["--cfg", "job", "liveness.zeta=3"]], ids=["help", "cfg"])
-def test_sweep_help_and_cfg_do_not_start_jax(argv):
+def test_sweep_help_does_not_import_jax():
     """The command itself, as a user runs it: ``-X importtime`` lists every module the process
-    imported; no ``jax`` among them (the default config validates without it too)."""
-    result = _fresh_python("-X", "importtime", "-m", "lpjax.sweep", *argv)
+    imported; no ``jax`` among them. (Validating a config does import it: the rules ask the
+    controller, lpjax.config.schema.check_rules.)"""
+    result = _fresh_python("-X", "importtime", "-m", "lpjax.sweep", "--help")
     assert result.returncode == 0, result.stderr[-2000:]
     modules = _imported(result.stderr)
     assert "lpjax.config.schema" in modules and "omegaconf" in modules  # the probe sees the imports
     jax_modules = sorted(m for m in modules if m == "jax" or m.startswith(("jax.", "jaxlib")))
     assert not jax_modules, jax_modules[:10]
-    if argv == ["--help"]:
-        assert "liveness.zeta = 2.0" in result.stdout
+    assert "liveness.zeta = 2.0" in result.stdout and "controller.method = livepoint" in result.stdout
 
 
 def test_choices_are_declared_once():
     """The code modules' choice tuples are the config layer's objects (imported, not copied), and
     the schema's keys name them."""
+    from lpjax import controllers
     from lpjax.barriers import point_cloud
     from lpjax.liveness import hold, robot_set
     from lpjax.sensing import nearest, sensors
@@ -71,9 +69,11 @@ def test_choices_are_declared_once():
     assert hold.HOLDS is choices.HOLDS and robot_set.RULES is choices.RULES
     assert sensors.SENSORS is choices.SENSORS and nearest.SEARCHES is choices.SEARCHES
     assert types.ORDERS is choices.ORDERS and types.DERIVATIVES is choices.DERIVATIVES
+    assert controllers.METHODS is choices.METHODS and set(controllers.MODULES) == set(choices.METHODS)
     for key, declared in (("cbf.barrier", choices.BARRIERS), ("liveness.hold", choices.HOLDS),
                           ("sensor.model", choices.SENSORS), ("sim.order", choices.ORDERS),
-                          ("sim.nearest", choices.NEAREST_SEARCHES), ("sim.dtype", choices.DTYPES)):
+                          ("sim.nearest", choices.NEAREST_SEARCHES), ("sim.dtype", choices.DTYPES),
+                          ("controller.method", choices.METHODS)):
         assert schema.KEYS[key].meta["choices"] is declared, key
     # SimConfig's own check of a directly built config reads the same tuples
     for name, (key, allowed) in types.CHOICE_FIELDS.items():

@@ -2,7 +2,7 @@
 
 A sweep groups its grid points by their static keys and builds one group's Scenario, SimConfig and
 host inputs from the group's first point, stacking only the SimParams of every point (and each
-run's seed and start-jitter std: lpjax.sweep.execute). So a key the schema declares ``dynamic``
+run's seed and start-jitter std: lpjax.sweep.executor). So a key the schema declares ``dynamic``
 must leave SimConfig and the Scenario exactly as they are and change a traced leaf (SimParams, or
 the runs' initial conditions for mc.*); a static key that feeds the simulator must change SimConfig
 or the Scenario (its shapes, dtypes or static data) and no SimParams leaf except the derived ones
@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 from helpers import compose_config
 from lpjax.config import schema
 from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
-from lpjax.sweep.execute import GridPoint, plan_groups
+from lpjax.sweep.executor import GridPoint, plan_groups
 
 #: key -> (the overrides it needs to be valid or to matter, the other value, as on the command line).
 #: Keys absent here take the default context and a value derived from their declaration (:func:`other_value`).
