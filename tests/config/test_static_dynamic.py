@@ -22,7 +22,8 @@ from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, 
 from lpjax.sweep.executor import GridPoint, plan_groups
 
 #: key -> (the overrides it needs to be valid or to matter, the other value, as on the command line).
-#: Keys absent here take the default context and a value derived from their declaration (:func:`other_value`).
+#: Keys absent here take the default context (their method's for orca.*, mpc.*, mpnet.*: METHOD_CONTEXT) and
+#: a value derived from their declaration (:func:`other_value`).
 CASES = {
     "controller.method": (["controller.liveness=false"], "lol"),
     "controller.replayed_robot": (["controller=single"], "1"),
@@ -56,8 +57,11 @@ CASES = {
 #: (paths) that move with it. The group still compiles per value of the key (it is static).
 DERIVED_LEAVES = {
     "sim.substeps": {"plant.substep_dt"},  # substep_dt = sim.control_dt / sim.substeps
-    "scenario.count": {"orca.radius", "orca.max_speed"},  # RVO2's per-agent parameters: one per robot (k changes)
 }
+
+#: A method's own keys reach the trees only under that method (its controller's hooks build them):
+#: their context, unless CASES gives one.
+METHOD_CONTEXT = {"orca": ["controller=orca"], "mpc": ["controller=mpc_cbf"], "mpnet": ["controller=mpnet"]}
 
 #: Keys that feed neither tree, each with where it is read instead.
 SWEEP_SIDE = {  # the run plan, outputs and process set-up (lpjax.sweep, lpjax.engine.runtime)
@@ -73,7 +77,7 @@ LABELS = {  # names shown in tables and figures
     "scenario.name": "the scenario's name", "scenario.paper_labels": "the robots' names in the paper",
     "controller.name": "the preset's name", "fidelity.name": "the preset's name", "sensor.name": "the preset's name",
 }
-HOST_SIDE = {  # static: read on the host once per static group by controller=mpnet's host_inputs
+HOST_SIDE = {  # static: read on the host once per static group by controller=mpnet's host_inputs (checked under it)
     "mpnet.weights": "the planner's weights", "mpnet.growth_steps": "states per growth",
     "mpnet.replan_rounds": "replanning rounds", "mpnet.margin": "the planner's clearance",
     "mpnet.max_states": "the planned paths' padded length",
@@ -139,7 +143,7 @@ def base_trees(context: tuple):
 
 def changed(key: str):
     """(what changed, the overrides): SimConfig changed, Scenario paths, SimParams paths, initial conditions."""
-    context, value = CASES.get(key, ([], None))
+    context, value = CASES.get(key, (METHOD_CONTEXT.get(key.split(".")[0], []), None))
     value = other_value(key) if value is None else value
     config0, scenario0, params0, initial0 = base_trees(tuple(context))
     overrides = [*context, f"{key}={value}"]
@@ -194,7 +198,7 @@ def test_keys_of_neither_tree_leave_both(key):
     if key in ("mc.compile_cache", "mc.shard", "mpnet.weights", "record", "scenario.paper_labels"):
         value = {"mc.compile_cache": "null", "mc.shard": "0/2", "mpnet.weights": "other.npz", "record": "[0]",
                  "scenario.paper_labels": "[a,b]"}[key]
-        CASES.setdefault(key, ([], value))
+        CASES.setdefault(key, (METHOD_CONTEXT.get(key.split(".")[0], []), value))
     config_changed, scenario_paths, param_paths, _, overrides = changed(key)
     assert not (config_changed or scenario_paths or param_paths), \
         f"{' '.join(overrides)}: {config_changed}, {sorted(scenario_paths)}, {sorted(param_paths)}"
