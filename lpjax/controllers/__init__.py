@@ -11,8 +11,9 @@ Adding a controller (the files it touches, and no other):
 
 1. ``lpjax/controllers/<name>.py`` defines ``CONTROLLER = Controller(name="<name>", command=...)``
    with the hooks and flags it needs, and its own config / parameter types;
-2. this file: ``"<name>": "<name>"`` in :data:`MODULES` (that also makes it a valid
-   ``controller.method`` in the schema); a method defined outside the package (a notebook, a test)
+2. ``lpjax/config/choices.py``: ``"<name>"`` in :data:`~lpjax.config.choices.METHODS` (that makes it
+   a valid ``controller.method`` in the schema, which reads it without JAX, and maps it to the module
+   of that name here, :data:`MODULES`); a method defined outside the package (a notebook, a test)
    is registered at run time with :func:`register` instead;
 3. ``conf/controller/<name>.yaml`` sets ``controller.name`` and ``controller.method: <name>``;
 4. only if it has keys of its own: their declarations in ``lpjax/config/schema.py``, read by its
@@ -27,20 +28,11 @@ from __future__ import annotations
 
 import importlib
 
+from lpjax.config.choices import METHODS  # noqa: F401 (controller.method's choices, declared there: no JAX)
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView  # noqa: F401 (re-exported)
 
-#: ``controller.method`` -> the module under lpjax.controllers that defines its ``CONTROLLER``.
-MODULES = {
-    "livepoint": "livepoint",
-    "lol": "lol",
-    "single": "single",
-    "orca": "orca",
-    "mpc_cbf": "mpc_cbf",
-    "mpnet": "mpnet",
-}
-
-#: The registered method names (``controller.method``'s choices).
-METHODS = tuple(MODULES)
+#: ``controller.method`` -> the module under lpjax.controllers that defines its ``CONTROLLER`` (its name).
+MODULES = {method: method for method in METHODS}
 
 #: Methods registered at run time (:func:`register`): name -> Controller.
 _REGISTERED: dict[str, Controller] = {}
