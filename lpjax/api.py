@@ -33,6 +33,10 @@ import numpy as np
 import pandas as pd
 
 from lpjax.sweep.results import Records, Results  # noqa: F401 (the API's types, re-exported)
+from lpjax.config.compose import GridPoint, expand_overrides
+from lpjax.config.schema import ConfigError
+from lpjax.sweep import executor as sweep
+from lpjax.sweep.executor import make_results
 
 #: Keys a column of :func:`run_points`' ``points`` may not be, and why.
 NOT_PER_POINT = {
@@ -79,7 +83,6 @@ def _set_keys(overrides: list[str]) -> set[str]:
 def _argument_overrides(overrides: list[str], runs, seed, record) -> list[str]:
     """``runs``, ``seed`` and ``record`` as the overrides mc.runs=, mc.seed=, record= (validated with
     the others, with the same messages); each may be given once, as an argument or an override."""
-    from lpjax.config.schema import ConfigError
 
     given = _set_keys(overrides)
     extra = []
@@ -118,7 +121,6 @@ def cli_precision():
 
 
 def _execute(points, out_dir, progress: bool, command: str) -> Results:
-    from lpjax.sweep import executor as sweep
 
     with cli_precision():
         result = sweep.execute(points, output_dir=None if out_dir is None else str(out_dir), quiet=not progress,
@@ -127,7 +129,6 @@ def _execute(points, out_dir, progress: bool, command: str) -> Results:
 
 
 def _results(result: dict) -> Results:
-    from lpjax.sweep.executor import make_results
 
     return make_results(result["runs"], result["summary"], result["records"], result["configs"], result["grid_keys"],
                         result["meta"], result["output_dir"])
@@ -151,7 +152,6 @@ def run(overrides: Sequence[str], runs: int | None = None, seed: int | None = No
     Raises :class:`~lpjax.config.schema.ConfigError` (or its subclass :class:`~lpjax.sweep.store.StoreError`)
     with the command's one-line message on a bad value, before anything compiles.
     """
-    from lpjax.config.compose import expand_overrides
 
     overrides = _check_list("overrides", overrides)
     expand_overrides(overrides)  # the grammar's errors first, as on the command line
@@ -180,8 +180,6 @@ def run_points(base: Sequence[str], points: pd.DataFrame, runs: int, seed: int |
     that cannot vary per point (:data:`NOT_PER_POINT`), a duplicated column, two equal rows, an
     empty frame.
     """
-    from lpjax.config.compose import GridPoint, expand_overrides
-    from lpjax.config.schema import ConfigError
 
     base = _check_list("base", base)
     if not isinstance(points, pd.DataFrame):

@@ -23,7 +23,7 @@ CASES = [f"{c}/{s}/{f}" for c in CONTROLLERS for s in SCENARIOS for f in FIDELIT
 
 
 def case_rows(case: str, output_dir: str):
-    from lpjax.sweep import executor as sweep
+    from lpjax import sweep
 
     controller, scenario, fidelity = case.split("/")
     overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=15",

@@ -221,17 +221,9 @@ def _np_normalize(v, one):
     return v * (one / np.sqrt(v[0] * v[0] + v[1] * v[1]))
 
 
-def process_obstacles(polygons: Sequence, capacity: int | None = None, dtype=np.float32) -> Obstacles:
-    """RVO2's obstacle set from polygons: vertices, convexity, and the BSP tree with split edges.
-
-    ``polygons``: a sequence of (m_i, 2) vertex lists (m_i >= 2; counter-clockwise for an
-    obstacle, clockwise for an enclosing boundary; a 2-vertex polygon is a two-sided segment),
-    added in order as ``RVOSimulator.addObstacle`` does. Arithmetic is done in ``dtype``
-    (float32 reproduces RVO2's split points bit for bit). ``capacity`` pads to that many edge
-    slots (default: exactly the number of processed edges); too small a capacity is an error.
-    Runs in numpy (not traceable): build it once per scene.
-    """
-    dtype = np.dtype(dtype)
+def _polygon_vertices(polygons: Sequence, dtype: np.dtype) -> list["_Vertex"]:
+    """Every polygon's vertices in order, linked into rings, with their edge directions and convexity
+    (``RVOSimulator.addObstacle``)."""
     one = dtype.type(1.0)
     vertices: list[_Vertex] = []
     for index, polygon in enumerate(polygons):
@@ -249,7 +241,13 @@ def process_obstacles(polygons: Sequence, capacity: int | None = None, dtype=np.
             vertex.next = base + (i + 1) % m
             vertex.previous = base + (i - 1) % m
             vertices.append(vertex)
+    return vertices
 
+
+def _split_tree(vertices: list["_Vertex"], dtype: np.dtype) -> tuple[dict[int, int], dict[int, int]]:
+    """RVO2's obstacle BSP tree over ``vertices`` (each an edge to its next vertex): the left and right
+    child of every node (-1: none). Edges that cross a split line are split there: the new vertices are
+    appended to ``vertices``."""
     left_child: dict[int, int] = {}
     right_child: dict[int, int] = {}
     eps = dtype.type(EPSILON)
@@ -322,6 +320,12 @@ def process_obstacles(polygons: Sequence, capacity: int | None = None, dtype=np.
         return node
 
     build(list(range(len(vertices))))
+    return left_child, right_child
+
+
+def _packed(vertices: list["_Vertex"], left_child: dict[int, int], right_child: dict[int, int],
+            capacity: int | None, dtype: np.dtype) -> "Obstacles":
+    """The processed edges as fixed-shape arrays padded to ``capacity`` slots, with each node's subtrees as masks."""
     num = len(vertices)
     if capacity is None:
         capacity = max(num, 1)
@@ -365,6 +369,22 @@ def process_obstacles(polygons: Sequence, capacity: int | None = None, dtype=np.
         in_left=jnp.asarray(in_left),
         in_right=jnp.asarray(in_right),
     )
+
+
+def process_obstacles(polygons: Sequence, capacity: int | None = None, dtype=np.float32) -> Obstacles:
+    """RVO2's obstacle set from polygons: vertices, convexity, and the BSP tree with split edges.
+
+    ``polygons``: a sequence of (m_i, 2) vertex lists (m_i >= 2; counter-clockwise for an
+    obstacle, clockwise for an enclosing boundary; a 2-vertex polygon is a two-sided segment),
+    added in order as ``RVOSimulator.addObstacle`` does. Arithmetic is done in ``dtype``
+    (float32 reproduces RVO2's split points bit for bit). ``capacity`` pads to that many edge
+    slots (default: exactly the number of processed edges); too small a capacity is an error.
+    Runs in numpy (not traceable): build it once per scene.
+    """
+    dtype = np.dtype(dtype)
+    vertices = _polygon_vertices(polygons, dtype)
+    left_child, right_child = _split_tree(vertices, dtype)
+    return _packed(vertices, left_child, right_child, capacity, dtype)
 
 
 def no_obstacles(dtype=np.float32) -> Obstacles:

@@ -16,6 +16,11 @@ import math
 import os
 import sys
 
+from lpjax.config.compose import compose_points
+from lpjax.config.messages import wrap
+from lpjax.config.schema import GROUPS, KEYS, ConfigError, error_line, suggestion  # (importing it registers the schema)
+from lpjax.version import __version__
+
 PROG = "python -m lpjax.sweep"
 
 #: name -> (spellings, what it takes: 0 nothing, 1 a value, "?" an optional value), as in Hydra.
@@ -69,7 +74,6 @@ def _spellings() -> dict[str, str]:
 
 def parse(argv: list[str]) -> Args:
     """Split ``argv`` into Hydra's flags and the overrides (anything not starting with ``-``)."""
-    from lpjax.config.schema import ConfigError, error_line, suggestion
 
     spellings = _spellings()
     args = Args()
@@ -151,8 +155,6 @@ def _compose_default():
     from hydra.core.global_hydra import GlobalHydra
     from omegaconf import OmegaConf
 
-    from lpjax.config.schema import GROUPS
-
     with initialize_config_module("lpjax.conf", version_base=None):
         loader = GlobalHydra.instance().config_loader()
         options = {group: loader.get_group_options(group) for group in (*GROUPS, "hydra/launcher")}
@@ -170,8 +172,6 @@ def _select(tree, dotted: str):
 
 def help_text(doc: str) -> str:
     """``--help``: usage, what the command does, the flags, the config groups and every key."""
-    from lpjax.sweep.report import wrap
-    from lpjax.config.schema import GROUPS, KEYS
 
     raw, resolved, options = _compose_default()
     chosen = {group: resolved[group]["name"] for group in GROUPS}
@@ -225,7 +225,6 @@ def hydra_help() -> str:
     """``--hydra-help``: Hydra's flags, and what lpjax.sweep does with each."""
     import hydra
 
-    from lpjax.sweep.report import wrap
 
     lines = wrap(f"Hydra {hydra.__version__}: lpjax.sweep composes lpjax's config tree (pkg://lpjax.conf) "
                  "with Hydra and expands sweeps itself (KEY=A,B runs one batch per static group, no -m).") + [""]
@@ -240,8 +239,6 @@ def hydra_help() -> str:
 def version_text() -> str:
     import hydra
 
-    from lpjax.version import __version__
-
     return f"lpjax {__version__} (Hydra {hydra.__version__})"
 
 
@@ -251,9 +248,6 @@ def show_cfg(points, kind: str, resolve: bool = False, package: str | None = Non
     """The composed config of every grid point as YAML (``kind``: job, hydra or all), as Hydra's
     ``--cfg`` prints it; several grid points are YAML documents, each headed by its swept values."""
     from omegaconf import OmegaConf
-
-    from lpjax.config.compose import compose_points
-    from lpjax.config.schema import ConfigError
 
     composed = compose_points(points, resolve=False)
     documents = []
@@ -294,8 +288,6 @@ def show_cfg(points, kind: str, resolve: bool = False, package: str | None = Non
 def show_info(points, info: str) -> int:
     """Hydra's own ``--info`` report of every grid point (validated first: a bad value is one line)."""
     import hydra
-
-    from lpjax.config.compose import compose_points
 
     compose_points(points)
 
@@ -359,8 +351,6 @@ def completions(line: str) -> list[str]:
     from hydra.core.global_hydra import GlobalHydra
     from hydra._internal.core_plugins.bash_completion import BashCompletion
 
-    import lpjax.config.schema  # noqa: F401 (registers the schema the config's defaults name)
-
     head, found, rest = line.partition("lpjax.sweep")
     rest = rest if found else line
     new_word = rest == "" or rest.endswith(" ")
@@ -378,7 +368,6 @@ def completions(line: str) -> list[str]:
 def shell_completion(overrides: list[str]) -> int:
     """``-sc install=bash`` / ``uninstall=bash`` print a script to eval; ``query=bash`` the completions
     of ``$COMP_LINE``."""
-    from lpjax.config.schema import ConfigError, error_line
 
     commands = [o for o in overrides if o.partition("=")[0] in ("install", "uninstall", "query")]
     if len(commands) != 1:

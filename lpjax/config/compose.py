@@ -9,6 +9,8 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+from lpjax.config.schema import ConfigError, GROUPS, check_delete, check_override, error_text, validate
+
 
 @dataclasses.dataclass
 class GridPoint:
@@ -26,8 +28,6 @@ def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
     from hydra.errors import OverrideParseException
-
-    from lpjax.config.schema import ConfigError
 
     parser = OverridesParser.create()
     parsed = []
@@ -54,8 +54,6 @@ def expand_overrides(overrides: list[str]) -> tuple[list[str], list[GridPoint]]:
 def check_overrides(points: list[GridPoint], group_options: dict[str, list[str]]) -> None:
     """Check every override of every grid point against the schema (types, ranges, unknown keys)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    from lpjax.config.schema import check_delete, check_override
 
     parser = OverridesParser.create()
     seen = set()
@@ -84,8 +82,6 @@ def compose_points(points: list[GridPoint], resolve: bool = True):
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
-
-    from lpjax.config.schema import GROUPS, ConfigError, error_text, validate
 
     configs = []
     # inside a Hydra app (``-m`` jobs) the config search path is already set up

@@ -19,6 +19,9 @@ from lpjax.baselines.mpnet.reference import path_tracking_reference
 from lpjax.controllers.base import Command, Controller, RobotView
 from lpjax.dynamics.nominal import nominal_force
 from lpjax.sim.types import RunInputs
+from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights
+from lpjax.baselines.mpnet.run_plans import disc_map_from_spheres, plan_runs, start_positions
+from lpjax.config.schema import ConfigError
 
 
 class PursuitParams(NamedTuple):
@@ -57,9 +60,6 @@ def host_inputs(cfg, scenario, centers: np.ndarray, radii: np.ndarray):
     and radii (M,) [m], cut by the flight plane; the other robots as static discs at their starts).
     Its ``stats`` dict accumulates ``plan_s`` (seconds spent planning), ``plans`` and ``failed``
     (robots; the runs that pad a chunk included)."""
-    from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights
-    from lpjax.baselines.mpnet.run_plans import disc_map_from_spheres, plan_runs, start_positions
-    from lpjax.config.schema import ConfigError
 
     m = cfg.mpnet
     try:

@@ -23,6 +23,9 @@ from __future__ import annotations
 import os
 from typing import Any, NamedTuple
 
+from lpjax.config.compose import compose_points, expand_overrides
+from lpjax.config.schema import ConfigError
+
 #: Marker for "use the default cache location".
 DEFAULT = "default"
 
@@ -104,7 +107,6 @@ def configure_from_overrides(overrides: list[str]) -> RuntimeSetup | None:
     None is returned.
     """
     try:
-        from lpjax.config.compose import compose_points, expand_overrides
 
         _, points = expand_overrides([o for o in overrides if not o.startswith("-")])
         (cfg, _), = compose_points(points[:1])
@@ -121,7 +123,6 @@ def shard_devices(count: int | None = None) -> list:
     count = _state["devices"] if count is None else count
     available = jax.devices()
     if count and count > len(available):
-        from lpjax.config.schema import ConfigError
 
         raise ConfigError(f"mc.devices={count}: only {len(available)} {available[0].platform} device(s) available")
     return available[:count] if count else available

@@ -16,6 +16,9 @@ import argparse
 import os
 import sys
 
+from lpjax.figures.plots import PlotError, write_figures
+from lpjax.sweep.report import file_note, wrap
+
 PROG = "lpjax.plot"
 
 
@@ -38,8 +41,6 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = parse(argv)
     os.environ.setdefault("JAX_PLATFORMS", "cpu")  # the host computations are small; never wait for a device
-    from lpjax.figures.plots import PlotError, write_figures
-    from lpjax.sweep.report import file_note, wrap
 
     try:
         written, skipped = write_figures(args.run_dir, args.out, dpi=args.dpi, max_frames=args.frames,

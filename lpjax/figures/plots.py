@@ -44,6 +44,13 @@ import re
 
 import numpy as np
 
+from lpjax.config.schema import KEYS, parse_shard
+from lpjax.liveness.pairwise import liveness_angle
+from lpjax.sim.from_config import DYNAMIC_KEYS, scenario_from_config, scenario_spheres
+from lpjax.sim.metrics import COLLISION, RUNNING, STATUS_NAMES
+from lpjax.sweep.report import robot_names
+from lpjax.sweep.results import IDENTITY_COLUMNS, Records, Results, summarize
+
 #: Line style of robot i (cycled).
 ROBOT_STYLES = ("-", "--", ":", "-.")
 COLLISION_COLOR = "#d62728"
@@ -107,8 +114,6 @@ def _recorded_points(values: list[dict], configs: list, groups: int) -> list[np.
     """For a trajectories.npz without ``group<g>_point`` (written before it was saved): each
     recorded group's points, rebuilt as the sweep plans them (grid points grouped by the values of
     their static keys, in order; the recorded runs of each point of a group, point-major)."""
-    from lpjax.sim.from_config import DYNAMIC_KEYS
-    from lpjax.config.schema import parse_shard
 
     by_signature: dict[tuple, list[int]] = {}
     for index, point_values in enumerate(values):
@@ -152,10 +157,6 @@ def load_run(run_dir) -> "Results":  # noqa: F821 (lpjax.sweep.results.Results)
         raise PlotError(f"{run_dir}: no lpjax results (no {' or '.join(missing)}){hint}")
     import pandas as pd
     from omegaconf import OmegaConf
-
-    from lpjax.sim.metrics import STATUS_NAMES
-    from lpjax.sweep.report import robot_names
-    from lpjax.sweep.results import Records, Results, summarize
 
     runs = pd.read_parquet(path["runs.parquet"])
     written = OmegaConf.to_container(OmegaConf.load(path["config.yaml"]))
@@ -209,7 +210,6 @@ def _results(source):
     """A :class:`lpjax.sweep.results.Results` from a Results or a run directory."""
     if isinstance(source, (str, os.PathLike)):
         return load_run(source)
-    from lpjax.sweep.results import Results
 
     if isinstance(source, Results):
         return source
@@ -239,8 +239,6 @@ def _group(source, group: int = 0, config=None) -> _Group:
     """The recorded group ``group`` of ``source`` (Results, a run directory, or Records with
     ``config``: one config for all its points, or a sequence / mapping point -> config)."""
     from omegaconf import DictConfig, OmegaConf
-
-    from lpjax.sweep.results import Records
 
     if isinstance(source, _Group):
         return source
@@ -313,7 +311,6 @@ def robot_distances(records) -> tuple[list, np.ndarray]:
 
 def static_cloud(cfg) -> np.ndarray:
     """The scenario's sampled static obstacle points (N, 3) [m]: the cloud perception searches."""
-    from lpjax.sim.from_config import scenario_from_config
 
     cloud = scenario_from_config(cfg).static_cloud
     return np.asarray(cloud.points, np.float64)[np.asarray(cloud.mask, bool)]
@@ -362,8 +359,6 @@ def liveness_angles(group) -> tuple[list, np.ndarray]:
     pi/2) -- NaN where the pair was not tested (a robot arrived or replayed, or the run ended)."""
     import jax
     import jax.numpy as jnp
-
-    from lpjax.liveness.pairwise import liveness_angle
 
     records, cfg = group.records, group.cfg
     fold = bool(cfg.fidelity.liveness_fold)
@@ -454,7 +449,6 @@ def _value_text(value: float, unit: str) -> str:
 def key_label(key: str) -> str:
     """An axis label for a config key: the key with its unit from the schema (``cbf.delta [m]``;
     ``[-]`` for a number without one, nothing for a name)."""
-    from lpjax.config.schema import KEYS
 
     spec = KEYS.get(key)
     if spec is None:
@@ -511,7 +505,6 @@ def collision_geometry(position: np.ndarray, centers: np.ndarray, radii: np.ndar
 def _run_rows(record: dict) -> list[dict]:
     """How each recorded run ended, from the sweep's rows (``record["rows"]``) or, without them, from
     the recorded statuses."""
-    from lpjax.sim.metrics import COLLISION, RUNNING, STATUS_NAMES
 
     rows = record.get("rows")
     if rows is not None:
@@ -530,8 +523,6 @@ def _run_rows(record: dict) -> list[dict]:
 
 def _draw_obstacles(ax, cfg):
     import matplotlib.patches as mpatches
-
-    from lpjax.sim.from_config import scenario_spheres
 
     centers, radii = scenario_spheres(cfg)
     for c, r in zip(centers, radii):
@@ -565,8 +556,6 @@ def _draw_region(ax, cfg) -> bool:
 def _panel(ax, record: dict, group_cfg, colors, many_points: bool):
     import matplotlib.patches as mpatches
     from matplotlib.lines import Line2D
-
-    from lpjax.sweep.report import robot_names
 
     centers, radii = _draw_obstacles(ax, group_cfg)
     touched = set()
@@ -683,7 +672,6 @@ def trajectories_figure(source, groups=None, config=None):
     region (shaded), one panel per recorded group (``groups``: their indices, default all):
     each run's start, where each robot arrived, where the run collided (the bodies, the obstacle
     touched) or where it stood when it timed out; the legend says how each run ended."""
-    from lpjax.sweep.results import Records
 
     if isinstance(source, Records):
         chosen = [_group(source, 0, config)]
@@ -1040,7 +1028,6 @@ def animation(source, group: int = 0, config=None, max_frames: int = 60, fps: in
     ax.scatter(goals[:, 0], goals[:, 1], marker="*", s=140, color="gold", edgecolor="black", zorder=8)
     xy = position[:, :, :, :2].reshape(-1, 2)
     starts = np.asarray(cfg.scenario.starts, float)[:, :2]
-    from lpjax.sim.from_config import scenario_spheres
 
     centers, radii = scenario_spheres(cfg)
     corners = [xy, goals[:, :2], starts] + ([centers[:, :2] - radii[:, None], centers[:, :2] + radii[:, None]]
@@ -1165,8 +1152,6 @@ def _ordered(values) -> list:
 def _identity_text(summary, skip=()) -> str:
     """What ran, from the summary's identity columns (several values joined by /)."""
     import pandas as pd
-
-    from lpjax.sweep.results import IDENTITY_COLUMNS
 
     parts = []
     for column in IDENTITY_COLUMNS:
@@ -1320,8 +1305,6 @@ def arrival_times_figure(source):
     names = None
     if results.config:
         from omegaconf import OmegaConf
-
-        from lpjax.sweep.report import robot_names
 
         cfg = OmegaConf.create(results.config[points[0]])
         names = robot_names(k, cfg.scenario.get("paper_labels"))

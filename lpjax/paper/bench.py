@@ -29,6 +29,14 @@ import resource
 import sys
 import time
 
+from lpjax.engine import batching, runtime
+from lpjax.engine.runtime import shard_devices
+from lpjax.scenarios.scene import run_seed
+from lpjax.sim.from_config import ConfigError, run_inputs_from_config, scenario_from_config, sim_config_from_config
+from lpjax.sim.from_config import sim_params_from_config
+from lpjax.sim.metrics import STATUS_NAMES
+from lpjax.sweep import executor as sweep
+
 #: Workloads: name -> Hydra overrides. Adding one is one line.
 WORKLOADS: dict[str, list[str]] = {
     "doorway": ["scenario=doorway", "controller=livepoint", "fidelity=paper"],
@@ -64,15 +72,6 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
     import jax
     import jaxlib
     import numpy as np
-
-    from lpjax.engine import batching
-    from lpjax.sweep import executor as sweep
-    from lpjax.sim.from_config import (
-        ConfigError, run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config,
-    )
-    from lpjax.sim.metrics import STATUS_NAMES
-    from lpjax.engine.runtime import shard_devices
-    from lpjax.scenarios.scene import run_seed
 
     overrides = WORKLOADS[name] + list(extra) + [f"mc.runs={runs - 1}"] + ([f"mc.chunk={chunk}"] if chunk else [])
     try:
@@ -185,16 +184,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"lpjax.bench: error: {bad}", file=sys.stderr)
         return 2
 
-    from lpjax.engine import runtime
-
     # devices and the compile cache must be set before JAX starts: take them from the first
     # workload's composed config, then let the command line win
     setup = runtime.configure_from_overrides(WORKLOADS[names[0]] + extra)
     devices = args.devices if args.devices is not None else (setup.devices if setup else 0)
     cache = args.compile_cache if args.compile_cache is not None else (setup.compile_cache if setup else runtime.DEFAULT)
     runtime.configure(devices, None if cache in ("off", "") else cache)
-
-    from lpjax.sweep import executor as sweep
 
     sweep.listen_to_compiles()
     rows = []

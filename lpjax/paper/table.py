@@ -30,6 +30,8 @@ import pandas as pd
 from lpjax.config.compose import override_key
 from lpjax.paper.published import METHOD_NAMES, PAPER_RUNS, paper_row
 from lpjax.sweep.results import agent_summary, atomic_write, wilson_interval
+from lpjax.sweep.command import run_command
+from lpjax.sweep.executor import execute, expand_overrides
 
 DEFAULT_SCENARIOS = ("doorway", "intersection")
 DEFAULT_RUNS = 50
@@ -187,13 +189,11 @@ def to_latex(table: pd.DataFrame) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lpjax.sweep.executor import run_command
 
     return run_command("lpjax.table", __doc__, argv, _table)
 
 
 def _table(argv: list[str]) -> int:
-    from lpjax.sweep.executor import execute, expand_overrides
 
     _, points = expand_overrides(table_overrides(argv))
     result = execute(points)

@@ -31,6 +31,9 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from lpjax.config.schema import ConfigError, DYNAMIC_KEYS, KEYS, check_box
+import lpjax
+
 #: The default box: the paper's six parameters around their defaults (key -> (low, high), key units).
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "liveness.thresh": (0.05, 0.75),  # [rad]
@@ -54,7 +57,6 @@ def check_bounds(bounds: Mapping[str, Sequence[float]]) -> dict[str, tuple[float
     """``bounds`` (key -> (low, high)) checked: each key a dynamic number key of the schema, low < high,
     both finite and allowed values of the key. Returns a plain dict of float pairs, in the given order.
     Raises :class:`~lpjax.config.schema.ConfigError` with one line naming the key, the value and what is allowed."""
-    from lpjax.config.schema import DYNAMIC_KEYS, KEYS, check_box
 
     allowed = sorted(k for k in DYNAMIC_KEYS if KEYS[k].kind == "float")
 
@@ -75,7 +77,6 @@ def problem(bounds: Mapping[str, Sequence[float]]) -> dict:
 
 
 def _check_base_size(n: int) -> int:
-    from lpjax.config.schema import ConfigError
 
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2 or (int(n) & (int(n) - 1)):
         raise ConfigError(f"n={n!r}: the base sample size must be a power of 2 >= 2 (Sobol' sequences are "
@@ -106,7 +107,6 @@ def point_outcomes(runs: pd.DataFrame, steps: int, control_dt: float, num_robots
     arrive is counted. ``num_robots``: robots per run (default: the ``arrival_time_<i>`` columns).
     Returns a DataFrame indexed by ``point`` (ascending: the design's row order) with a column per
     outcome, float64; shape (points, 3)."""
-    from lpjax.config.schema import ConfigError
 
     missing = [c for c in ("point", "status", "min_robot_distance") if c not in runs]
     if missing:
@@ -139,8 +139,6 @@ def indices(bounds: Mapping[str, Sequence[float]], outputs: pd.DataFrame | np.nd
     ``S1_conf``, ``ST``, ``ST_conf``, ``variance`` (the output's variance over the rows; indices are
     NaN where it is 0: a constant output has no variance to apportion)."""
     from SALib.analyze import sobol as sobol_analyze
-
-    from lpjax.config.schema import ConfigError
 
     spec = problem(bounds)
     d = spec["num_vars"]
@@ -178,8 +176,6 @@ def sobol(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = No
     Returns a dict: ``design`` (rows, keys), ``outputs`` (rows, 3), ``indices`` (as :func:`indices`),
     ``results`` (the :class:`lpjax.Results`), ``seconds`` (wall time of the run)."""
     import time
-
-    import lpjax
 
     bounds = check_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
     rows = design(bounds, n, design_seed)

@@ -49,6 +49,19 @@ from typing import Callable, NamedTuple, Sequence
 import numpy as np
 import pandas as pd
 
+from lpjax import api
+from lpjax.api import cli_precision, x64
+from lpjax.config.compose import compose_points, expand_overrides
+from lpjax.config.schema import ConfigError, DYNAMIC_KEYS, KEYS, validate
+from lpjax.dynamics.geometry import safe_norm
+from lpjax.engine.batching import LANES
+from lpjax.engine.runtime import configure_from_config
+from lpjax.scenarios.scene import initial_positions, run_seed
+from lpjax.sensing import nearest as nearest_lib
+from lpjax.sim import metrics as metrics_lib, relax as relax_lib, rollout as rollout_lib
+from lpjax.sim.from_config import dtype_of, run_inputs_from_config, scenario_from_config, sim_config_from_config
+from lpjax.sim.from_config import sim_params_from_config
+
 #: The config keys of the outcomes' settings (read here, never by the simulator).
 OUTCOME_SETTINGS = ("sensitivity.distance_temperature", "sensitivity.region_temperature")
 
@@ -176,7 +189,6 @@ def region_weight(position, lower, upper, temperature):
 
 
 def _speed(velocity):
-    from lpjax.dynamics.geometry import safe_norm
 
     return safe_norm(velocity)
 
@@ -224,7 +236,6 @@ def outcome_names() -> list[str]:
 
 
 def _check_names(names) -> tuple[str, ...]:
-    from lpjax.config.schema import ConfigError
 
     if isinstance(names, str):
         names = [names]
@@ -248,7 +259,6 @@ def _check_names(names) -> tuple[str, ...]:
 def differentiable_keys() -> list[str]:
     """The keys ``wrt`` takes: every dynamic config key whose value is a number (plant.inertia when
     it is one), sorted."""
-    from lpjax.config.schema import DYNAMIC_KEYS, KEYS
 
     return sorted(k for k in DYNAMIC_KEYS if KEYS[k].kind == "float" or k == "plant.inertia")
 
@@ -256,8 +266,6 @@ def differentiable_keys() -> list[str]:
 def _check_wrt(wrt, cfg) -> tuple[str, ...]:
     """The ``wrt`` keys, checked: each a differentiable key with a number value here."""
     from omegaconf import OmegaConf
-
-    from lpjax.config.schema import DYNAMIC_KEYS, KEYS, ConfigError
 
     if isinstance(wrt, str):
         wrt = [wrt]
@@ -306,8 +314,6 @@ class Setup:
 def _full_overrides(overrides: Sequence[str], runs, seed) -> list[str]:
     """The overrides with ``runs`` and ``seed`` as mc.runs=, mc.seed= (each given once) and
     sensitivity.relax=true unless they set it; checked for the grammar's errors first."""
-    from lpjax import api
-    from lpjax.config.compose import expand_overrides
 
     overrides = api._check_list("overrides", overrides)
     expand_overrides(overrides)  # the grammar's errors first, as on the command line
@@ -320,10 +326,6 @@ def _full_overrides(overrides: Sequence[str], runs, seed) -> list[str]:
 def _compose(point_overrides: list[list[str]]) -> list[Setup]:
     """Compose and validate each point's overrides as the command line does (no sweep in any)."""
     from omegaconf import OmegaConf
-
-    from lpjax.config.compose import compose_points, expand_overrides
-    from lpjax.scenarios.scene import run_seed
-    from lpjax.config.schema import ConfigError, validate
 
     points = []
     for overrides in point_overrides:
@@ -352,7 +354,6 @@ def _compose(point_overrides: list[list[str]]) -> list[Setup]:
 def gradient_config(cfg):
     """The :class:`~lpjax.sim.types.SimConfig` of the gradient mode for a composed config: the scan over
     all sim.steps (no early exit, nothing recorded) and a reverse-differentiable nearest-point search."""
-    from lpjax.sim.from_config import sim_config_from_config
 
     config = sim_config_from_config(cfg)
     if config.derivatives == "quadratic_fit":
@@ -365,8 +366,6 @@ def gradient_config(cfg):
 def _inputs(cfg):
     """(SimParams, the start jitter's std, :class:`Settings`) of a resolved config, in its sim.dtype."""
     import jax.numpy as jnp
-
-    from lpjax.sim.from_config import dtype_of, sim_params_from_config
 
     dtype = dtype_of(cfg)
     settings = Settings(*(jnp.asarray(float(cfg.sensitivity[k.split(".")[1]]), dtype) for k in OUTCOME_SETTINGS))
@@ -393,8 +392,6 @@ def tangents(raw, keys: Sequence[str], dtype):
     import jax
     from omegaconf import OmegaConf
 
-    from lpjax.api import x64
-
     rows = []
     with x64(True):
         for key in keys:
@@ -420,9 +417,6 @@ def static_clearance(position, scenario, search: str):
     measures it (NO_DISTANCE without static obstacles), by ``search`` (differentiable: "indexed", "direct")."""
     import jax
     import jax.numpy as jnp
-
-    from lpjax.sim import metrics as metrics_lib
-    from lpjax.sensing import nearest as nearest_lib
 
     cloud = scenario.static_cloud
 
@@ -451,11 +445,6 @@ def traced_rollout(positions, scenario, params, config, inputs=None, clearance: 
     :func:`lpjax.sim.rollout.control_step`) with each step under ``jax.checkpoint`` (the backward pass
     stores one carry per step and recomputes the step's inside from it) and the trace kept per step."""
     import jax
-
-    from lpjax.sim import metrics as metrics_lib
-    from lpjax.sensing import nearest as nearest_lib
-    from lpjax.sim import relax as relax_lib
-    from lpjax.sim import rollout as rollout_lib
 
     inputs = rollout_lib.prepared_inputs(positions, scenario, params, config, inputs)
     dtype = positions.dtype
@@ -508,8 +497,6 @@ def _program(config, names: tuple, differentiate: bool, options: tuple | None, w
     import jax
     import jax.numpy as jnp
 
-    from lpjax.scenarios.scene import initial_positions
-
     outcomes = [OUTCOMES[n] for n in names]
     clearance = any(o.clearance for o in outcomes)
 
@@ -549,12 +536,6 @@ def _evaluate(setups: list[Setup], names, keys: tuple = (), weights: tuple | Non
 
     import jax
     import jax.numpy as jnp
-
-    from lpjax.api import cli_precision
-    from lpjax.engine.batching import LANES
-    from lpjax.sim.from_config import dtype_of, run_inputs_from_config, scenario_from_config
-    from lpjax.engine.runtime import configure_from_config
-    from lpjax.config.schema import ConfigError
 
     first = setups[0].cfg
     k = len(first.scenario.starts)
@@ -677,7 +658,6 @@ def jacobian(overrides: Sequence[str], names: Sequence[str] | None, wrt: Sequenc
 
 def _objective(name) -> tuple[tuple, tuple]:
     """An outcome name, or a mapping {name: weight} (a weighted sum), as (names, weights)."""
-    from lpjax.config.schema import ConfigError
 
     if isinstance(name, str):
         return _check_names([name]), (1.0,)

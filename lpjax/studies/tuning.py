@@ -35,6 +35,10 @@ import numpy as np
 import pandas as pd
 
 from lpjax.config.compose import override_key
+from lpjax.api import override_value
+from lpjax.config.schema import ConfigError, KEYS, check_box
+from lpjax.studies import sensitivity
+from lpjax.studies.sensitivity import differentiable_keys
 
 #: The keys tuned by default and their box (key -> (low, high), key units).
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
@@ -52,8 +56,6 @@ def check_bounds(bounds: Mapping[str, Sequence[float]]) -> dict[str, tuple[float
     """The box (key -> (low, high)) checked: each key one :func:`lpjax.sensitivity.gradient` can
     differentiate (a dynamic number key), low < high, both allowed values of the key. Raises
     :class:`~lpjax.config.schema.ConfigError` with one line naming the key, the value and what is allowed."""
-    from lpjax.config.schema import KEYS, check_box
-    from lpjax.studies.sensitivity import differentiable_keys
 
     allowed = [k for k in differentiable_keys() if KEYS[k].kind == "float" and k != "mc.init_noise"]
 
@@ -87,7 +89,6 @@ def objective(values: np.ndarray, jacobian: np.ndarray, weight: float, robot_mar
 def simulated(overrides: Sequence[str], keys: Sequence[str], runs: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """:data:`OUTCOMES` per run, (R, 3) [s, m, m], and their Jacobian in ``keys``, (R, 3, K), by
     :func:`lpjax.sensitivity.jacobian` (R = runs + 1; one reverse pass per outcome)."""
-    from lpjax.studies import sensitivity
 
     jac = sensitivity.jacobian(list(overrides), list(OUTCOMES), list(keys), runs=runs, seed=seed)
     per_run = jac.attrs["per_run"]
@@ -100,8 +101,6 @@ def defaults(base: Sequence[str], keys: Sequence[str]) -> dict:
     """Each key's value in the config ``base`` composes to (key -> float, key units)."""
     from omegaconf import OmegaConf
 
-    from lpjax.studies import sensitivity
-
     setup = sensitivity._one_point(list(base), None, None)
     return {k: float(OmegaConf.select(setup.cfg, k)) for k in keys}
 
@@ -109,7 +108,6 @@ def defaults(base: Sequence[str], keys: Sequence[str]) -> dict:
 def point_overrides(values: Mapping[str, float]) -> list[str]:
     """``key=value`` overrides of a parameter point, formatted as :func:`tune` passes them (a call with
     the same keys set reuses tune's compiled program: JAX's persistent cache keys on the inputs' types)."""
-    from lpjax.api import override_value
 
     return [f"{k}={override_value(float(v))}" for k, v in values.items()]
 
@@ -150,8 +148,6 @@ def tune(base: Sequence[str], bounds: Mapping[str, Sequence[float]] | None = Non
     import time as clock
 
     import optax
-
-    from lpjax.config.schema import ConfigError
 
     bounds = check_bounds(DEFAULT_BOUNDS if bounds is None else bounds)
     keys = list(bounds)

@@ -2,7 +2,7 @@
 
 import sys
 
-from lpjax.sweep.executor import main
+from lpjax.sweep.command import main
 
 if __name__ == "__main__":
     sys.exit(main())

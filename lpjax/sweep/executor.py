@@ -1,29 +1,9 @@
-"""``python -m lpjax.sweep [overrides...]`` -- the Monte-Carlo sweep entry point.
+"""A sweep's work: plan its grid points into static groups, compute each group chunk by chunk through
+the engine (:mod:`lpjax.engine.batching`), store the chunks (:mod:`lpjax.sweep.store`), tabulate
+(:mod:`lpjax.sweep.results`), write the run directory and report (:mod:`lpjax.sweep.report`).
 
-Sweep overrides (``key=a,b,c``, ``range(...)``, ``choice(...)``; several swept keys form a
-Cartesian grid) are expanded by lpjax itself with Hydra's own override grammar, so no ``-m`` is
-needed. Grid points that differ only in dynamic keys (``lpjax.sim.from_config.DYNAMIC_KEYS``) share one
-compiled, vmapped program; each combination of static values (scenario, controller, fidelity,
-steps, ...) is a group compiled once. ``-m``/``--multirun`` keeps its Hydra meaning: one job per
-value through any Hydra launcher, each job a batch of its own.
-
-Every override is checked against the schema (``lpjax.config.schema``: types, ranges, choices, unknown
-keys), each element of a sweep list on its own, then every grid point's composed config, before
-anything compiles: a bad value is one line on stderr and exit code 2, with nothing written.
-
-Hydra's flags (``--help``, ``--cfg job|hydra|all``, ``--info``, ``--shell-completion``) are
-:mod:`lpjax.config.cli`'s; what is printed after a run (per grid point how its runs ended and why, compile
-and run times, the files written) is :mod:`lpjax.sweep.report`'s.
-
-Outputs, in Hydra's run directory (``hydra.run.dir=...``): ``runs.parquet`` (one row per run),
-``summary.csv`` (one row per grid point), ``config.yaml`` (the resolved config of each grid
-point), ``meta.json`` (lpjax version and commit, Python and JAX versions, command, seed, device,
-compile and run times, chunks computed/reused) and, with
-``record=[...]``, the recorded trajectories (``trajectories.npz``) and a top-down plot
-(``trajectories.png``). Results are written per chunk as they finish (``chunks/``, see
-``lpjax.sweep.store``): rerunning the same command in the same directory resumes after a crash or a kill.
-``mc.shard=i/n`` runs the runs with index % n == i of every grid point; ``python -m lpjax.merge``
-combines the shards.
+:func:`execute` is the whole sweep for a list of grid points (the API's and the command's);
+``python -m lpjax.sweep`` is :mod:`lpjax.sweep.command`, which calls it.
 """
 
 from __future__ import annotations
@@ -39,10 +19,22 @@ import numpy as np
 
 from lpjax.engine import runtime
 from lpjax.config.compose import GridPoint, check_overrides, compose_points, expand_overrides  # noqa: F401 (re-exported)
+from lpjax.config.schema import ConfigError, parse_shard
+from lpjax.engine.runtime import configure_from_config
+from lpjax.sweep.store import ChunkStore, FORMAT, MemoryStore, StoreError, atomic_write, file_sha256, fingerprints
+from lpjax.sweep.store import write_json
+from lpjax.version import __version__
+from lpjax.engine import batching
+from lpjax.figures.plots import plot_trajectories, save_records, write_figures
+from lpjax.scenarios.scene import initial_positions, run_seed
+from lpjax.sim.from_config import DYNAMIC_KEYS, check_host_maps, run_inputs_from_config, scenario_from_config
+from lpjax.sim.from_config import sim_config_from_config, sim_params_from_config
+from lpjax.sweep import report as report_lib
+from lpjax.sweep.report import summary_table, sweep_report
+from lpjax.sweep.results import IDENTITY_COLUMNS, Results, records_from_sweep, run_rows, summarize
 
 
 def static_signature(point: GridPoint) -> tuple:
-    from lpjax.sim.from_config import DYNAMIC_KEYS
 
     return tuple(sorted((k, v) for k, v in point.values.items() if k not in DYNAMIC_KEYS))
 
@@ -83,8 +75,6 @@ class GroupPlan:
 
 def plan_groups(points: list[GridPoint], configs) -> list[GroupPlan]:
     """Group grid points by static signature; a shard ``i/n`` keeps the runs with index % n == i."""
-    from lpjax.scenarios.scene import run_seed
-    from lpjax.config.schema import parse_shard
 
     by_signature: dict[tuple, list] = {}
     for index, (point, (cfg, _)) in enumerate(zip(points, configs)):
@@ -118,8 +108,6 @@ def start_positions(scenario, seeds: np.ndarray, noises: np.ndarray, nominal: np
     global _START_POSITIONS
     import jax
 
-    from lpjax.scenarios.scene import initial_positions
-
     if _START_POSITIONS is None:
         _START_POSITIONS = jax.jit(jax.vmap(
             lambda starts, seed, noise, is_nominal: initial_positions(starts, seed, noise.astype(starts.dtype),
@@ -138,8 +126,6 @@ def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, gri
     """The per-run rows of runs [start, stop) of a group; ``positions`` (stop - start, k, 3): their
     initial positions."""
     import pandas as pd
-
-    from lpjax.sweep.results import IDENTITY_COLUMNS, run_rows
 
     point = plan.point[start:stop]
     rows = run_rows(metrics, control_dt)
@@ -199,10 +185,7 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
     """
     import jax
 
-    from lpjax.engine import batching
-    from lpjax.sim.from_config import (
-        run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config,
-    )
+    # the simulator (JAX) only where a sweep computes: --help, --cfg and validation stay JAX-free
 
     frames = {}
     for start, stop in plan.blocks:
@@ -265,10 +248,7 @@ def record_runs(plan: GroupPlan, configs):
     same results)."""
     import jax
 
-    from lpjax.engine import batching
-    from lpjax.sim.from_config import (
-        run_inputs_from_config, scenario_from_config, sim_config_from_config, sim_params_from_config,
-    )
+    # the simulator (JAX) only where a sweep computes: --help, --cfg and validation stay JAX-free
 
     first = plan.members[0][1]
     wanted = {int(r) for r in first.record}
@@ -291,8 +271,6 @@ def record_runs(plan: GroupPlan, configs):
 def sweep_manifest(points: list[GridPoint], configs, grid_keys: list[str], plans: list[GroupPlan]) -> dict:
     """What identifies this sweep's results: resolved configs, grid, fingerprints, chunk plan."""
     from omegaconf import OmegaConf
-
-    from lpjax.sweep.store import FORMAT, fingerprints
 
     resolved = [{"values": p.values, "config": OmegaConf.to_container(c)} for p, (c, _) in zip(points, configs)]
     first = configs[0][0]
@@ -329,9 +307,7 @@ def plan_sweep(points: list[GridPoint]) -> SweepSetup:
     """Compose and validate every grid point (:func:`compose_points`), refuse several shards in one
     process, check the host-side maps to the simulator's trees (the nominal LQR gains), group the points
     by static signature (:func:`plan_groups`). Raises ConfigError before anything compiles or is written."""
-    from lpjax.config.schema import ConfigError
     # (imported here: it imports JAX, which the help path of this module must not; it starts no backend)
-    from lpjax.sim.from_config import check_host_maps
 
     configs = compose_points(points)
     for cfg, _ in configs:
@@ -356,8 +332,6 @@ def compute(setup: SweepSetup, store, quiet: bool = False) -> dict:
     """
     import pandas as pd
     from tqdm.auto import tqdm
-
-    from lpjax.sweep.results import summarize
 
     points, configs, grid_keys, plans = setup.points, setup.configs, setup.grid_keys, setup.plans
     total_runs = sum(len(plan.run) for plan in plans)
@@ -396,8 +370,6 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     """
     import jax
 
-    from lpjax.sweep.store import ChunkStore, MemoryStore, file_sha256, write_json
-
     setup = plan_sweep(points)
     configs, grid_keys, manifest = setup.configs, setup.grid_keys, setup.manifest
     if not write:
@@ -408,7 +380,6 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     store.open()
     # nothing above starts JAX's backend: set up devices and the compile cache (mc.devices,
     # mc.compile_cache) before the first computation below
-    from lpjax.engine.runtime import configure_from_config
 
     configure_from_config(configs[0][0], x64=any(cfg.sim.dtype == "float64" for cfg, _ in configs))
     try:
@@ -420,7 +391,6 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
             outputs = write_tables(output_dir, runs, summary, {"grid_keys": grid_keys, "points": manifest["points"]})
             written.update(outputs)
             if records:
-                from lpjax.figures.plots import plot_trajectories, save_records
 
                 written["trajectories.npz"] = os.path.join(output_dir, "trajectories.npz")
                 save_records(written["trajectories.npz"], records)
@@ -428,7 +398,6 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
                     written["trajectories.png"] = os.path.join(output_dir, "trajectories.png")
                     plot_trajectories(written["trajectories.png"], records)
             if first.plots:  # every figure the results support (lpjax.figures.plots, docs/figures.md)
-                from lpjax.figures.plots import write_figures
 
                 figures, _ = write_figures(make_results(runs, summary, records, configs, grid_keys, {}, output_dir),
                                            output_dir)
@@ -475,8 +444,6 @@ def make_results(runs, summary, records, configs, grid_keys, meta, output_dir):
     import pandas as pd
     from omegaconf import OmegaConf
 
-    from lpjax.sweep.results import Results, records_from_sweep
-
     points = pd.DataFrame({key: [grid_value(cfg, key) for cfg, _ in configs] for key in grid_keys},
                           index=pd.RangeIndex(len(configs), name="point"))
     return Results(runs=runs, summary=summary, records=tuple(records_from_sweep(record) for record in records),
@@ -519,8 +486,6 @@ def provenance(command: str | None = None) -> dict:
     import jax
     import jaxlib
 
-    from lpjax.version import __version__
-
     # this module's directory is lpjax/sweep/: two levels up is the checkout's top
     commit, dirty = git_commit(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     argv = list(sys.argv)
@@ -542,8 +507,6 @@ def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:
     """runs.parquet, summary.csv and config.yaml, each atomically; returns name -> path."""
     from omegaconf import OmegaConf
 
-    from lpjax.sweep.store import atomic_write
-
     paths = {name: os.path.join(output_dir, name) for name in ("runs.parquet", "summary.csv", "config.yaml")}
     atomic_write(paths["runs.parquet"], lambda p: runs.to_parquet(p, index=False))
     atomic_write(paths["summary.csv"], lambda p: summary.to_csv(p, index=False))
@@ -553,116 +516,17 @@ def write_tables(output_dir: str, runs, summary, resolved: dict) -> dict:
 
 def report(result) -> str:
     """What is printed after a sweep (:func:`lpjax.sweep.report.sweep_report`)."""
-    from lpjax.sweep.report import sweep_report
-
     return sweep_report(result)
 
 
 def failure_lines(summary) -> list[str]:
     """One line per kind of failed run (:func:`lpjax.sweep.report.failure_lines`)."""
-    from lpjax.sweep.report import failure_lines as lines
-
-    return lines(summary)
+    return report_lib.failure_lines(summary)
 
 
 def format_summary(summary, grid_keys: list[str] | None = None) -> str:
     """The summary as a table of one line per grid point, within 100 columns."""
-    from lpjax.sweep.report import summary_table
-    from lpjax.sweep.results import IDENTITY_COLUMNS
 
     if grid_keys is None:
         grid_keys = [c for c in summary.columns if "." in c or c in IDENTITY_COLUMNS]
     return "\n".join(summary_table(summary, grid_keys))
-
-
-def _multirun(argv: list[str]) -> None:
-    """``-m``: Hydra's own multirun; each job runs its (single) grid point as one batch.
-
-    Every job's config is validated here first, so a bad value stops the command before Hydra
-    creates a sweep directory or a launcher starts a job. Nothing here starts JAX's backend:
-    launchers must start fresh processes (joblib's loky backend, Slurm jobs), never fork one
-    that runs JAX.
-    """
-    import hydra
-    from hydra.core.hydra_config import HydraConfig
-
-    _, jobs = expand_overrides([a for a in argv if a not in ("-m", "--multirun")])
-    compose_points(jobs)
-
-    @hydra.main(config_path="pkg://lpjax.conf", config_name="config", version_base=None)
-    def job(cfg) -> None:
-        task = list(HydraConfig.get().overrides.task)
-        result = execute([GridPoint(task, {})], output_dir=HydraConfig.get().runtime.output_dir, quiet=True)
-        print(report(result))
-
-    sys.argv = [sys.argv[0]] + argv
-    job()
-
-
-def _error_line(error: Exception) -> str | None:
-    """The one-line message of a user error (config, store, Hydra grammar), else None."""
-    from hydra.errors import HydraException
-
-    from lpjax.config.schema import ConfigError
-    from lpjax.sweep.store import StoreError
-
-    if isinstance(error, (ConfigError, StoreError)):
-        return str(error)
-    if isinstance(error, HydraException):
-        return str(error).strip().splitlines()[0]
-    return None
-
-
-def run_command(prog: str, doc: str, argv: list[str] | None, body, own_help: bool = False) -> int:
-    """The frame of lpjax's commands: ``-h``/``--help`` prints ``doc`` (unless ``own_help``: the body
-    answers it); ``body(argv)`` runs and its int is the exit code; a user error (config, store,
-    Hydra grammar) is one line on stderr, exit 2."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not own_help and any(a in ("-h", "--help") for a in argv):
-        print(doc)
-        return 0
-    try:
-        return body(argv)
-    except Exception as error:
-        line = _error_line(error)
-        if line is None:
-            raise
-        print(f"{prog}: error: {line}", file=sys.stderr)
-        return 2
-
-
-def _sweep(argv: list[str]) -> int:
-    from lpjax.config import cli
-
-    args = cli.parse(argv)
-    if args.help:
-        print(cli.help_text(__doc__))
-        return 0
-    if args.hydra_help:
-        print(cli.hydra_help())
-        return 0
-    if args.version:
-        print(cli.version_text())
-        return 0
-    if args.shell_completion:
-        return cli.shell_completion(args.overrides)
-    if args.cfg is not None or args.info is not None:
-        _, points = expand_overrides(args.overrides)
-        if args.cfg is not None:
-            print(cli.show_cfg(points, args.cfg, resolve=args.resolve, package=args.package))
-            return 0
-        return cli.show_info(points, args.info)
-    if args.multirun:
-        _multirun(["-m", *args.overrides])
-        return 0
-    _, points = expand_overrides(args.overrides)
-    print(report(execute(points)))
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    return run_command("lpjax.sweep", __doc__, argv, _sweep, own_help=True)
-
-
-if __name__ == "__main__":
-    sys.exit(main())

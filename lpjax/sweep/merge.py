@@ -20,6 +20,11 @@ import sys
 import numpy as np
 import pandas as pd
 
+from lpjax.config.schema import parse_shard
+from lpjax.sweep.executor import failure_lines, format_summary
+from lpjax.sweep.results import summarize
+from lpjax.sweep.store import MANIFEST, atomic_write, file_sha256, write_json
+
 
 class MergeError(ValueError):
     """Shards that cannot be merged (one line for the user)."""
@@ -35,7 +40,6 @@ def _read_json(path: str) -> dict:
 
 def read_shard(directory: str) -> tuple[dict, pd.DataFrame]:
     """A finished shard's manifest and runs, after checking its completion record and hash."""
-    from lpjax.sweep.store import MANIFEST, file_sha256
 
     manifest = _read_json(os.path.join(directory, MANIFEST))
     complete = _read_json(os.path.join(directory, "complete.json"))
@@ -50,10 +54,6 @@ def read_shard(directory: str) -> tuple[dict, pd.DataFrame]:
 def merge(directories: list[str], out: str) -> dict:
     """Merge shard directories into ``out``; returns the merged runs and summary."""
     from omegaconf import OmegaConf
-
-    from lpjax.sweep.results import summarize
-    from lpjax.config.schema import parse_shard
-    from lpjax.sweep.store import atomic_write, write_json
 
     if not directories:
         raise MergeError("no shard directories given")
@@ -104,7 +104,6 @@ def main(argv: list[str] | None = None) -> int:
     except MergeError as error:
         print(f"lpjax.merge: error: {error}", file=sys.stderr)
         return 2
-    from lpjax.sweep.executor import failure_lines, format_summary
 
     print(format_summary(result["summary"]))
     print(f"\n{len(result['runs'])} runs from {len(args.shards)} shard(s); results in {args.out}")

@@ -15,11 +15,14 @@ import math
 import os
 import re
 import textwrap
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from lpjax import controllers
+from lpjax.config.messages import WIDTH, wrap  # noqa: F401 (re-exported: they were defined here)
+
 #: Console width of everything printed here.
-WIDTH = 100
 KNOWN_BEHAVIOUR = "docs/known-behaviour.md"
 
 #: Files a sweep writes, with what each holds (in the order listed).
@@ -55,12 +58,6 @@ def file_note(name: str) -> str:
         if stem.startswith(prefix):
             return note.format(stem[len(prefix):])
     return ""
-
-
-def wrap(text: str, indent: str = "", hang: str | None = None) -> list[str]:
-    """``text`` wrapped to :data:`WIDTH`, first line after ``indent``, the others after ``hang``."""
-    return textwrap.wrap(text, WIDTH, initial_indent=indent, subsequent_indent=indent if hang is None else hang,
-                         break_on_hyphens=False, break_long_words=False) or [indent.rstrip()]
 
 
 def _plural(count: int, word: str) -> str:
@@ -132,12 +129,151 @@ def _capabilities(method: str) -> tuple[bool, str]:
     """(its safety is the point-cloud CBF, ``Controller.liveness_step``) of ``method``; an unknown
     method (a config without one) has neither."""
     # lpjax.controllers' modules import JAX, and this module is imported by --help (wrap): only here
-    from lpjax import controllers
 
     if method not in controllers.names():
         return False, "none"
     controller = controllers.get(method)
     return controller.point_cloud_cbf, controller.liveness_step
+
+
+class _Ends(NamedTuple):
+    """One grid point's runs split by how they ended (DataFrames of runs.parquet's rows)."""
+
+    collided: Any
+    obstacle: Any
+    robot: Any
+    both: int
+    deadlocked: Any
+    successes: int
+
+
+def _ends(frame) -> _Ends:
+    status = frame["status"]
+    collided = frame[status == "collision"]
+    return _Ends(collided, collided[collided.obstacle_collision], collided[collided.robot_collision],
+                 int((collided.obstacle_collision & collided.robot_collision).sum()), frame[status == "deadlock"],
+                 int((status == "success").sum()))
+
+
+def _how_they_ended(frame, ends: _Ends, cfg) -> list[str]:
+    """How the runs ended, the most common first (one paragraph, or none)."""
+    collided, obstacle, robot, both = ends.collided, ends.obstacle, ends.robot, ends.both
+    status = frame["status"]
+    items = []
+    if len(obstacle) and not len(robot):
+        items.append((len(collided), "ended in obstacle contact"))
+    elif len(robot) and not len(obstacle):
+        items.append((len(collided), "ended in robot-robot contact"))
+    elif len(collided):
+        items.append((len(collided), f"ended in a collision ({len(obstacle) - both} obstacle, "
+                                     f"{len(robot) - both} robot-robot, {both} both)"))
+    items.append((ends.successes, "reached their goals"))
+    items.append((len(ends.deadlocked), f"timed out (deadlock: still running after sim.steps={int(_node(cfg, 'sim.steps'))}, "
+                                        f"{horizon_s(cfg):.2f} s)"))
+    for name in ("numerical_failure", "planning_failure"):
+        items.append((int((status == name).sum()), f"ended in {name.replace('_', ' ')} (never counted a success)"))
+    items = sorted([e for e in items if e[0]], key=lambda e: -e[0])
+    if not items:
+        return []
+    first = f"{items[0][0]} of {len(frame)} runs {items[0][1]}"
+    rest = [f"{count} {what}" for count, what in items[1:]]
+    return [first + ("; " + "; ".join(rest) if rest else "") + "."]
+
+
+def _obstacle_contacts(obstacle, cfg, cbf: bool) -> str:
+    """The obstacle contacts' depths and what in the barrier meets them."""
+    radius = float(_node(cfg, "sensor.robot_radius"))
+    delta = float(_node(cfg, "cbf.delta"))
+    clearance = obstacle.min_obstacle_clearance.to_numpy(float)
+    depth = radius - clearance
+    shallow = float(np.nanmedian(depth)) <= 0.01
+    text = (f"Obstacle contacts: {_mm(np.nanmin(depth))} to {_mm(np.nanmax(depth))} deep (median "
+            f"{_mm(np.nanmedian(depth))}); the closest a body centre came to an obstacle is "
+            f"{np.nanmin(clearance):.3f} m, the body radius {radius:.3f} m.")
+    if not cbf:
+        return text
+    negative = int((obstacle.h_negative_steps > 0).sum())
+    if delta <= radius:
+        text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the nearest cloud point, no more than "
+                 f"the body radius: its boundary is contact itself"
+                 + (", and a contact of a few millimetres is that boundary crossed within a step" if shallow
+                    else ""))
+    else:
+        text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the nearest cloud point, "
+                 f"{_mm(delta - radius)} more than the body radius")
+    text += f" (h < 0 in {negative} of these {len(obstacle)} runs)."
+    if not shallow and str(_node(cfg, "fidelity.derivatives", "")) == "quadratic_fit":
+        text += (" Contacts this deep are far past that boundary: the barrier's derivatives here are the "
+                 "released code's 216-point quadratic fit (fidelity.derivatives=quadratic_fit).")
+    barrier = str(_node(cfg, "cbf.barrier", "nearest"))
+    if barrier == "softmin":
+        text += (" The constraint is the soft-min over the cloud (cbf.barrier=softmin): an obstacle ahead "
+                 "enters its weights only once its h is within a few 1/cbf.softmin_kappa of the nearest "
+                 "one's, about when the nearest point would switch.")
+    elif barrier == "multi":
+        text += (f" The constraint has a row for each of the {_node(cfg, 'cbf.multi_count', 2)} nearest "
+                 "obstacles (cbf.barrier=multi): an obstacle beyond them enters the rows only when it "
+                 "becomes one of the nearest.")
+    else:
+        text += (" The barrier follows only the single nearest point of the cloud: when that point switches "
+                 "(the other robot, then the wall; one obstacle, then the next) the robot is already moving "
+                 "into the new one.")
+    return text + f" The method's known behaviour, not a fault: {KNOWN_BEHAVIOUR}."
+
+
+def _robot_contacts(robot, cfg, cbf: bool, liveness_step: str, liveness_on: bool) -> str:
+    """The robot-robot contacts' overlaps and what in the barrier (or the missing liveness step) meets them."""
+    radius = float(_node(cfg, "sensor.robot_radius"))
+    delta = float(_node(cfg, "cbf.delta"))
+    collision_distance = float(_node(cfg, "metrics.collision_distance"))
+    distance = robot.min_robot_distance.to_numpy(float)
+    overlap = collision_distance - distance
+    text = (f"Robot-robot contacts: centres {np.nanmin(distance):.3f} m apart at the closest, collision below "
+            f"metrics.collision_distance = {collision_distance:.3f} m ({_mm(np.nanmin(overlap))} to "
+            f"{_mm(np.nanmax(overlap))} of overlap, median {_mm(np.nanmedian(overlap))}).")
+    if cbf and delta + radius <= collision_distance + 1e-12:
+        shallow = float(np.nanmedian(overlap)) <= 0.01
+        text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the other robot's sphere of radius "
+                 f"{radius:.3f} m, i.e. centres {delta + radius:.3f} m apart: no more than the collision "
+                 "distance" + (", so one step of the other robot's motion is enough to count as contact"
+                               if shallow else "") + f" ({KNOWN_BEHAVIOUR}).")
+    if liveness_step == "removed" or (liveness_step == "optional" and not liveness_on):
+        text += " This controller runs without the liveness step (LivePoint's deadlock prevention)."
+    return text
+
+
+def _collision_notes(collided, cfg) -> list[str]:
+    """How collisions were counted: runs that flew on after a contact, a zero contact tolerance."""
+    notes = []
+    if not bool(_node(cfg, "fidelity.stop_at_collision", True)):
+        k = _num_robots(collided)
+        went_on = int(np.sum(np.all([collided[f"arrival_time_{i}"].notna() for i in range(k)], axis=0))) if k else 0
+        notes.append(f"With fidelity.stop_at_collision = false (the released code's way) a run goes on after a "
+                     f"contact and still counts as a collision; {went_on} of these {len(collided)} then had "
+                     "every robot arrive.")
+    if float(_node(cfg, "metrics.contact_tolerance", 0.0)) == 0:
+        notes.append("A contact of any depth counts (metrics.contact_tolerance = 0).")
+    return [" ".join(notes)] if notes else []
+
+
+def _timeouts(frame, deadlocked, cfg) -> str:
+    """Why runs timed out: a horizon too short for the straight line, or robots kept apart."""
+    steps = int(_node(cfg, "sim.steps"))
+    needed = straight_line_s(cfg)
+    horizon = horizon_s(cfg)
+    k = _num_robots(frame)
+    arrived = sum(deadlocked[f"arrival_time_{i}"].notna().to_numpy(int) for i in range(k)) if k else 0
+    none_arrived = int(np.sum(np.asarray(arrived) == 0)) if k else len(deadlocked)
+    if horizon < needed:
+        return (f"Timeouts: sim.steps = {steps} control steps is {horizon:.2f} s of simulated time, less than the "
+                f"{needed:.2f} s the farthest robot needs in a straight line at nominal.preferred_speed = "
+                f"{float(_node(cfg, 'nominal.preferred_speed')):g} m/s: these runs could not finish; raise sim.steps.")
+    closest = [f"{np.nanmin(values):.3f} m {what}" for values, what in (
+        (deadlocked.min_robot_distance.to_numpy(float), "between robots"),
+        (deadlocked.min_obstacle_clearance.to_numpy(float), "to an obstacle")) if np.isfinite(values).any()]
+    return (f"Timeouts: in {none_arrived} of the {len(deadlocked)} timed-out runs no robot arrived"
+            + (f"; closest approach {' and '.join(closest)}" if closest else "")
+            + f": the robots were kept apart but not all reached their goals within the horizon ({KNOWN_BEHAVIOUR}).")
 
 
 def explain(frame, cfg) -> list[str]:
@@ -148,127 +284,21 @@ def explain(frame, cfg) -> list[str]:
     method = str(_node(cfg, "controller.method", ""))
     cbf, liveness_step = _capabilities(method)
     liveness_on = liveness_step == "optional" and bool(_node(cfg, "controller.liveness", True))
-    radius = float(_node(cfg, "sensor.robot_radius"))
-    delta = float(_node(cfg, "cbf.delta"))
-    collision_distance = float(_node(cfg, "metrics.collision_distance"))
-    tolerance = float(_node(cfg, "metrics.contact_tolerance", 0.0))
-    steps = int(_node(cfg, "sim.steps"))
-    status = frame["status"]
-    collided = frame[status == "collision"]
-    obstacle = collided[collided.obstacle_collision]
-    robot = collided[collided.robot_collision]
-    both = int((collided.obstacle_collision & collided.robot_collision).sum())
-    deadlocked = frame[status == "deadlock"]
-    successes = int((status == "success").sum())
-    paragraphs = []
-
-    # how the runs ended, the most common first
-    ends = []
-    if len(obstacle) and not len(robot):
-        ends.append((len(collided), "ended in obstacle contact"))
-    elif len(robot) and not len(obstacle):
-        ends.append((len(collided), "ended in robot-robot contact"))
-    elif len(collided):
-        ends.append((len(collided), f"ended in a collision ({len(obstacle) - both} obstacle, "
-                                    f"{len(robot) - both} robot-robot, {both} both)"))
-    ends.append((successes, "reached their goals"))
-    ends.append((len(deadlocked), f"timed out (deadlock: still running after sim.steps={steps}, "
-                                  f"{horizon_s(cfg):.2f} s)"))
-    for name in ("numerical_failure", "planning_failure"):
-        ends.append((int((status == name).sum()), f"ended in {name.replace('_', ' ')} (never counted a success)"))
-    ends = sorted([e for e in ends if e[0]], key=lambda e: -e[0])
-    if ends:
-        first = f"{ends[0][0]} of {n} runs {ends[0][1]}"
-        rest = [f"{count} {what}" for count, what in ends[1:]]
-        paragraphs.append(first + ("; " + "; ".join(rest) if rest else "") + ".")
-
-    if len(obstacle):
-        clearance = obstacle.min_obstacle_clearance.to_numpy(float)
-        depth = radius - clearance
-        shallow = float(np.nanmedian(depth)) <= 0.01
-        text = (f"Obstacle contacts: {_mm(np.nanmin(depth))} to {_mm(np.nanmax(depth))} deep (median "
-                f"{_mm(np.nanmedian(depth))}); the closest a body centre came to an obstacle is "
-                f"{np.nanmin(clearance):.3f} m, the body radius {radius:.3f} m.")
-        if cbf:
-            negative = int((obstacle.h_negative_steps > 0).sum())
-            if delta <= radius:
-                text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the nearest cloud point, no more than "
-                         f"the body radius: its boundary is contact itself"
-                         + (", and a contact of a few millimetres is that boundary crossed within a step" if shallow
-                            else ""))
-            else:
-                text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the nearest cloud point, "
-                         f"{_mm(delta - radius)} more than the body radius")
-            text += f" (h < 0 in {negative} of these {len(obstacle)} runs)."
-            if not shallow and str(_node(cfg, "fidelity.derivatives", "")) == "quadratic_fit":
-                text += (" Contacts this deep are far past that boundary: the barrier's derivatives here are the "
-                         "released code's 216-point quadratic fit (fidelity.derivatives=quadratic_fit).")
-            barrier = str(_node(cfg, "cbf.barrier", "nearest"))
-            if barrier == "softmin":
-                text += (" The constraint is the soft-min over the cloud (cbf.barrier=softmin): an obstacle ahead "
-                         "enters its weights only once its h is within a few 1/cbf.softmin_kappa of the nearest "
-                         "one's, about when the nearest point would switch.")
-            elif barrier == "multi":
-                text += (f" The constraint has a row for each of the {_node(cfg, 'cbf.multi_count', 2)} nearest "
-                         "obstacles (cbf.barrier=multi): an obstacle beyond them enters the rows only when it "
-                         "becomes one of the nearest.")
-            else:
-                text += (" The barrier follows only the single nearest point of the cloud: when that point switches "
-                         "(the other robot, then the wall; one obstacle, then the next) the robot is already moving "
-                         "into the new one.")
-            text += f" The method's known behaviour, not a fault: {KNOWN_BEHAVIOUR}."
-        paragraphs.append(text)
-    if len(robot):
-        distance = robot.min_robot_distance.to_numpy(float)
-        overlap = collision_distance - distance
-        text = (f"Robot-robot contacts: centres {np.nanmin(distance):.3f} m apart at the closest, collision below "
-                f"metrics.collision_distance = {collision_distance:.3f} m ({_mm(np.nanmin(overlap))} to "
-                f"{_mm(np.nanmax(overlap))} of overlap, median {_mm(np.nanmedian(overlap))}).")
-        if cbf and delta + radius <= collision_distance + 1e-12:
-            shallow = float(np.nanmedian(overlap)) <= 0.01
-            text += (f" The barrier keeps cbf.delta = {delta:.3f} m from the other robot's sphere of radius "
-                     f"{radius:.3f} m, i.e. centres {delta + radius:.3f} m apart: no more than the collision "
-                     "distance" + (", so one step of the other robot's motion is enough to count as contact"
-                                   if shallow else "") + f" ({KNOWN_BEHAVIOUR}).")
-        if liveness_step == "removed" or (liveness_step == "optional" and not liveness_on):
-            text += " This controller runs without the liveness step (LivePoint's deadlock prevention)."
-        paragraphs.append(text)
-    if len(collided):
-        notes = []
-        if not bool(_node(cfg, "fidelity.stop_at_collision", True)):
-            k = _num_robots(collided)
-            went_on = int(np.sum(np.all([collided[f"arrival_time_{i}"].notna() for i in range(k)], axis=0))) if k else 0
-            notes.append(f"With fidelity.stop_at_collision = false (the released code's way) a run goes on after a "
-                         f"contact and still counts as a collision; {went_on} of these {len(collided)} then had "
-                         "every robot arrive.")
-        if tolerance == 0:
-            notes.append("A contact of any depth counts (metrics.contact_tolerance = 0).")
-        if notes:
-            paragraphs.append(" ".join(notes))
-    if len(deadlocked):
-        needed = straight_line_s(cfg)
-        horizon = horizon_s(cfg)
-        k = _num_robots(frame)
-        arrived = sum(deadlocked[f"arrival_time_{i}"].notna().to_numpy(int) for i in range(k)) if k else 0
-        none_arrived = int(np.sum(np.asarray(arrived) == 0)) if k else len(deadlocked)
-        if horizon < needed:
-            paragraphs.append(
-                f"Timeouts: sim.steps = {steps} control steps is {horizon:.2f} s of simulated time, less than the "
-                f"{needed:.2f} s the farthest robot needs in a straight line at nominal.preferred_speed = "
-                f"{float(_node(cfg, 'nominal.preferred_speed')):g} m/s: these runs could not finish; raise sim.steps.")
-        else:
-            closest = [f"{np.nanmin(values):.3f} m {what}" for values, what in (
-                (deadlocked.min_robot_distance.to_numpy(float), "between robots"),
-                (deadlocked.min_obstacle_clearance.to_numpy(float), "to an obstacle")) if np.isfinite(values).any()]
-            paragraphs.append(
-                f"Timeouts: in {none_arrived} of the {len(deadlocked)} timed-out runs no robot arrived"
-                + (f"; closest approach {' and '.join(closest)}" if closest else "")
-                + f": the robots were kept apart but not all reached their goals within the horizon ({KNOWN_BEHAVIOUR}).")
+    ends = _ends(frame)
+    paragraphs = _how_they_ended(frame, ends, cfg)
+    if len(ends.obstacle):
+        paragraphs.append(_obstacle_contacts(ends.obstacle, cfg, cbf))
+    if len(ends.robot):
+        paragraphs.append(_robot_contacts(ends.robot, cfg, cbf, liveness_step, liveness_on))
+    if len(ends.collided):
+        paragraphs += _collision_notes(ends.collided, cfg)
+    if len(ends.deadlocked):
+        paragraphs.append(_timeouts(frame, ends.deadlocked, cfg))
     if liveness_on and "liveness_activations" in frame:
         active = int((frame.liveness_activations > 0).sum())
         paragraphs.append(f"The liveness step acted in {active} of {n} runs, on "
                           f"{frame.liveness_activations.mean():.1f} control steps per run on average.")
-    if not cbf and (len(collided) or len(deadlocked)):
+    if not cbf and (len(ends.collided) or len(ends.deadlocked)):
         paragraphs.append(f"How the baselines fail, measured: {KNOWN_BEHAVIOUR}.")
     return paragraphs
 

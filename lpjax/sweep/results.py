@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from lpjax.sim.metrics import NO_DISTANCE, STATUS_NAMES, RunMetrics
+from lpjax.sweep.report import robot_names
 from lpjax.sweep.store import atomic_write  # noqa: F401 (re-exported)
 
 #: z for a two-sided 95% interval.
@@ -312,8 +313,6 @@ class Results:
 
 def records_from_sweep(record: dict) -> Records:
     """:class:`Records` from one group's record of :func:`lpjax.sweep.executor.record_runs` (with its rows)."""
-    from lpjax.sim.metrics import STATUS_NAMES
-    from lpjax.sweep.report import robot_names
 
     r, cfg = record["records"], record["cfg"]
     rows = record["rows"].reset_index(drop=True)

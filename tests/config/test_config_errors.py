@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 from helpers import compose_config
 from lpjax.engine import batching
 from lpjax.config import schema
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 
 # (command line, key the message must name, value text the message must show)
 INVALID = [

@@ -32,7 +32,7 @@ from lpjax.config import schema
 from lpjax.config.compose import compose_points, expand_overrides
 from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
 from lpjax.sim.metrics import STATUS_NAMES
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 
 KEYS = schema.KEYS
 DEFAULTS = {k: OmegaConf.select(OmegaConf.structured(schema.ConfigSchema), k) for k in KEYS}

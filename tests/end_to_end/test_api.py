@@ -153,7 +153,7 @@ BAD = [
 
 
 def test_bad_values_raise_the_command_lines_message(tmp_path, capsys):
-    from lpjax.sweep import executor as command
+    from lpjax.sweep import command
 
     processes = {i: sweep(*args, f"hydra.run.dir={tmp_path / str(i)}") for i, (args, _, sub) in enumerate(BAD) if sub}
     for i, (args, call, _) in enumerate(BAD):

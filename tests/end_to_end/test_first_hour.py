@@ -18,7 +18,7 @@ import lpjax
 from lpjax.engine import batching
 from lpjax.config import cli
 from lpjax.sweep import report
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 from lpjax.liveness.pairwise import threshold_from_zeta
 from lpjax.sweep.results import summarize
 from lpjax.config.schema import KEYS

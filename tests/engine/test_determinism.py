@@ -10,7 +10,7 @@ import pytest
 from pandas.testing import assert_frame_equal
 
 from lpjax.sweep import merge
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 
 BASE = ["scenario=forest", "sim.steps=20", "mc.init_noise=0.1"]  # the jitter makes runs differ
 KEY = ["run", "seed", "nominal"]

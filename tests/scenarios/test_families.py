@@ -11,7 +11,7 @@ import pytest
 
 from lpjax.engine import batching
 from lpjax.sim import rollout
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 from lpjax.sim import from_config as config_lib
 from lpjax.scenarios import families
 from lpjax.config.compose import GridPoint, compose_points

@@ -19,7 +19,7 @@ from lpjax.sensing import raycast
 from lpjax.config import schema
 from lpjax.barriers import sensed as sensed_barrier
 from lpjax.sensing import sensors
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 from lpjax.sensing.cloud import PointCloud
 
 F64 = jnp.float64

@@ -12,7 +12,7 @@ import pytest
 from helpers import compose_config
 from lpjax.engine import batching
 from lpjax.sim import metrics as metrics_lib
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
 from lpjax.sweep.results import summarize
 from lpjax.scenarios.scene import run_seed

@@ -14,7 +14,7 @@ import pandas as pd
 import pytest
 from pandas.testing import assert_frame_equal
 
-from lpjax.sweep import executor as sweep
+from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 
 RUNS, CHUNK = 95, 4  # 96 runs in 24 chunks: a kill lands mid-sweep
 TOTAL_CHUNKS = 24

@@ -29,6 +29,7 @@ import numpy as np
 
 from lpjax.baselines.mpnet.collision import segments_clearance_np
 from lpjax.baselines.mpnet.data import inflated_radii, make_maps_and_problems, solve_with_rrt_star
+from lpjax.scenarios.scene import run_seed
 from lpjax.baselines.mpnet.maps import scenario_map, with_robot_discs
 from lpjax.baselines.mpnet.planner import PlannerConfig, load_weights, plan, plan_for_robot
 from lpjax.baselines.mpnet.rrt_star import RRTStarConfig
@@ -83,7 +84,6 @@ def rollout_plan_rates(weights, name: str, runs: int, chunk: int, noise: float, 
                        config: PlannerConfig) -> dict:
     import jax.numpy as jnp
 
-    from lpjax.scenarios.scene import run_seed
 
     static_map, starts, goals = scenario_map(name)
     starts3, goals3 = np.c_[starts, np.zeros(len(starts))], np.c_[goals, np.zeros(len(goals))]
