@@ -46,7 +46,7 @@ REFUSALS = settings(max_examples=200, derandomize=True, deadline=None, database=
 COMBINATIONS = settings(REFUSALS, max_examples=100)
 COMPOSITIONS = settings(REFUSALS, max_examples=100)
 RUNS = settings(REFUSALS, max_examples=4)
-SLOW_RUNS = settings(REFUSALS, max_examples=12)
+SLOW_RUNS = settings(REFUSALS, max_examples=30)
 #: Float32's largest finite value (schema.FLOAT_RANGES's).
 FLOAT32_MAX = schema.FLOAT_RANGES["float32"][1]
 
@@ -381,7 +381,11 @@ def test_valid_values_compose_or_are_refused_in_one_line(argv):
     composed_or_refused(argv)
 
 
-def _assert_finite_outputs(argv, results):
+def _assert_finite_outputs(argv, cfg, results):
+    """Every run ended in a status other than numerical failure; no float column holds +-inf; the columns
+    every run defines are finite (the others are NaN where their event did not happen: an arrival, a
+    region crossing; min_robot_distance with one robot, min_obstacle_clearance without obstacles; the
+    distances of a run that never stepped: MPNet's planning_failure at step 0)."""
     command = "lpjax.run(" + repr(argv) + ")"
     runs = results.runs
     assert len(runs) == 2 * len(results.points), command
@@ -390,8 +394,12 @@ def _assert_finite_outputs(argv, results):
     floats = runs.select_dtypes("float")
     assert not np.isinf(floats.to_numpy()).any(), f"{command}: inf in {list(floats.columns[np.isinf(floats).any()])}"
     defined = [c for c in floats.columns if c.startswith(("start_", "path_length_"))
-               or c in ("min_robot_distance", "min_obstacle_clearance")]
-    assert np.isfinite(runs[defined].to_numpy()).all(), f"{command}: non-finite {defined}"
+               or (c == "min_robot_distance" and len(cfg.scenario.starts) > 1)
+               or (c == "min_obstacle_clearance" and len(cfg.scenario.obstacles.centers))]
+    stepped = runs.steps_run.to_numpy() > 0
+    bad = [c for c in defined if not np.isfinite(runs[c].to_numpy()[stepped if "distance" in c or "clearance" in c
+                                                                    else slice(None)]).all()]
+    assert not bad, f"{command}: non-finite {bad}"
 
 
 @RUNS
@@ -400,9 +408,9 @@ def test_valid_dynamic_values_run_with_finite_outputs(argv):
     """2 runs x 20 steps of the default game with dynamic keys near their defaults: one compiled program
     for every example (the same static configuration), finite outputs, or a one-line refusal."""
     full = ["sim.steps=20", *argv]
-    if composed_or_refused(full) is None:
-        return
-    _assert_finite_outputs(full, lpjax.run(full, runs=1))
+    composed = composed_or_refused(full)
+    if composed is not None:
+        _assert_finite_outputs(full, composed[0], lpjax.run(full, runs=1))
 
 
 @pytest.mark.slow
@@ -412,9 +420,9 @@ def test_valid_command_lines_run_with_finite_outputs(argv):
     """Any presets and any keys near their defaults, static ones included (a compile each)."""
     full = ["sim.steps=20", "sensor.point_budget=2000", *argv] if not any(a.startswith("sensor.point_budget=")
                                                                            for a in argv) else ["sim.steps=20", *argv]
-    if composed_or_refused(full) is None:
-        return
-    _assert_finite_outputs(full, lpjax.run(full, runs=1))
+    composed = composed_or_refused(full)
+    if composed is not None:
+        _assert_finite_outputs(full, composed[0], lpjax.run(full, runs=1))
 
 
 def test_the_properties_can_fail():
