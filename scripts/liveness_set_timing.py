@@ -13,7 +13,6 @@ Also prints how many pairs were flagged and the projection's active-set iteratio
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import time
 
@@ -48,6 +47,7 @@ def main() -> None:
     from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
     from lpjax.controllers import livepoint
     from lpjax.scenarios.scene import initial_positions, run_seed
+    from lpjax.sim.types import replaced
 
     (cfg, _), = sweep.compose_points([sweep.GridPoint(overrides, {})])
     scenario = scenario_from_config(cfg)
@@ -57,7 +57,7 @@ def main() -> None:
     k = base.num_robots
     positions = jax.vmap(lambda s: initial_positions(scenario.starts, s, jnp.asarray(0.02, scenario.starts.dtype),
                                                      jnp.asarray(False)))(seeds)
-    pairwise = dataclasses.replace(base, liveness_rule="pairwise")
+    pairwise = replaced(base, {"liveness.rule": "pairwise"})
 
     def warm(pos, p):
         carry = rollout.initial_carry(pos, pairwise)
@@ -70,7 +70,7 @@ def main() -> None:
     def stats(carry, p):
         flag = livepoint._flags_and_roles(carry.states, moving, p, pairwise)[0]
         speed = jnp.linalg.norm(carry.states.velocity, axis=-1)
-        projection = liveness_set.project(speed, flag, p.liveness_zeta)
+        projection = liveness_set.project(speed, flag, p.liveness.zeta)
         return jnp.sum(flag) // 2, projection.iterations, projection.converged
 
     pairs, iterations, converged = map(np.asarray, jax.jit(jax.vmap(stats))(carries, params))
@@ -96,7 +96,7 @@ def main() -> None:
         return best / args.steps
 
     for rule in liveness_set.RULES:
-        config = dataclasses.replace(base, liveness_rule=rule)
+        config = replaced(base, {"liveness.rule": rule})
         step = timed(lambda c, p: livepoint.liveness_step(c.states, moving, (), p, config)[0].speed_factor)
         whole = timed(lambda c, p: rollout.control_step(c, scenario, p, config)[0].states)
         print(f"rule={rule:8s} liveness step {step * 1e3:9.3f} ms per chunk step ({step / args.chunk * 1e6:8.2f} us "

@@ -75,20 +75,20 @@ def main() -> None:
     def distances_direct(carry, p):
         out = []
         for r in range(k):
-            cloud = perception.perceived_cloud(r, carry.states.position, present, scenario, p.robot_radius)
+            cloud = perception.perceived_cloud(r, carry.states.position, present, scenario, p.sensor.robot_radius)
             d2 = barrier.squared_distances(carry.states.position[r], cloud)
             out.append(barrier.nearest_point(carry.states.position[r], cloud, d2))
         return out
 
     def distances_matmul(carry, p):
         return [perception.perceived_nearest(r, carry.states.position[r], carry.states.position, present, scenario,
-                                          p.robot_radius, "matmul")
+                                          p.sensor.robot_radius, "matmul")
                 for r in range(k)]
 
     def plant(carry, p):
         thrust = p.plant.mass * p.plant.gravity
         return [advance(jax.tree.map(lambda x: x[r], carry.states), thrust, jnp.zeros(3, thrust.dtype), p.plant,
-                        config.substeps, config.planar) for r in range(k)]
+                        config.sim.substeps, config.fidelity.planar_clamp) for r in range(k)]
 
     def timed(part):
         def loop(carry, p):
@@ -110,7 +110,7 @@ def main() -> None:
 
     parts = {"control step (all)": full, "perception + command (k robots)": commands,
              "nearest point, direct (k robots)": distances_direct,
-             "nearest point, matmul (k robots)": distances_matmul, f"plant: {config.substeps} RK4 sub-steps (k robots)": plant}
+             "nearest point, matmul (k robots)": distances_matmul, f"plant: {config.sim.substeps} RK4 sub-steps (k robots)": plant}
     total = None
     print(f"chunk={args.chunk} robots={k} cloud={scenario.static_cloud.points.shape[0]}+"
           f"{(k - 1) * scenario.robot_sphere_unit.shape[0]} points  jax {jax.__version__} {jax.devices()[0]}")

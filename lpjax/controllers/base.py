@@ -229,7 +229,7 @@ class Controller:
 
     def perception_derivatives(self, config) -> str:
         """How perception differentiates the barrier for this method under ``config``."""
-        return config.derivatives if self.reads_barrier_derivatives else "analytic"
+        return config.fidelity.derivatives if self.reads_barrier_derivatives else "analytic"
 
 
 def constraint_flags(active: Array | bool = False, feasible: Array | bool = True) -> tuple[Array, Array]:

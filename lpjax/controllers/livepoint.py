@@ -62,15 +62,15 @@ def nominal_force_command(robot, state: QuadState, speed_factor, reference_time,
     """LivePoint's nominal force (3,) [N]: LQR tracking of the configured reference
     (``fidelity.reference_trajectory``), its speed scaled by the liveness factor."""
     goal = scenario.goals[robot]
-    if config.reference_trajectory == "goal_velocity":
+    if config.fidelity.reference_trajectory == "goal_velocity":
         reference_position = state.position
         reference_velocity = goal_velocity_reference(
-            state.position, goal, params.preferred_speed * speed_factor, params.taper_distance
+            state.position, goal, params.nominal.preferred_speed * speed_factor, params.nominal.taper_distance
         )
         reference_acceleration = jnp.zeros_like(state.position)
     else:
         reference_position, reference_velocity, reference_acceleration = rebuilt_cosine_reference(
-            reference_time, stale_start, goal, params.reference_end_time, params.reference_horizon_divisor
+            reference_time, stale_start, goal, params.nominal.reference_end_time, params.nominal.reference_horizon_divisor
         )
         reference_velocity = speed_factor * reference_velocity
     return nominal_force(
@@ -97,10 +97,10 @@ def _flags_and_roles(states: QuadState, moving: Array, params: SimParams, config
             lambda dp, dv: deadlock_flag(
                 dp,
                 dv,
-                params.liveness_threshold,
-                params.liveness_epsilon,
-                config.liveness_fold,
-                config.liveness_approaching_only,
+                params.liveness.thresh,
+                params.liveness.epsilon,
+                config.fidelity.liveness_fold,
+                config.fidelity.liveness_approaching_only,
             )
         )
     )(relative_position, relative_velocity)
@@ -111,12 +111,12 @@ def _flags_and_roles(states: QuadState, moving: Array, params: SimParams, config
     low = jnp.minimum(index[:, None], index[None, :])
     high = jnp.maximum(index[:, None], index[None, :])
     is_low = index[:, None] == low
-    if config.yielding_robot == "slower":
-        projection = project_to_liveness_set(speed[low], speed[high], params.liveness_zeta)
+    if config.fidelity.yielding_robot == "slower":
+        projection = project_to_liveness_set(speed[low], speed[high], params.liveness.zeta)
         new_low, new_high = projection.speeds[0], projection.speeds[1]
         low_yields = projection.yielding == 0
     else:
-        new_high, new_low = project_to_cone(speed[high], speed[low], params.liveness_zeta)
+        new_high, new_low = project_to_cone(speed[high], speed[low], params.liveness.zeta)
         low_yields = jnp.ones_like(flag)
     new_speed = jnp.where(is_low, new_low, new_high)
     return flag, pair, is_low == low_yields, speed, new_speed
@@ -126,13 +126,13 @@ def liveness_decision(states: QuadState, moving: Array, params: SimParams, confi
     """The paper's liveness step from the states at step start, for all pairs of moving robots.
 
     A flagged pair's joint speed is projected on the liveness set; which robot yields is
-    ``config.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
+    ``config.fidelity.yielding_robot``: ``"slower"`` (the nearest point of either cone; ties -> lower
     index) or ``"lower_index"`` (the released code: the lower index always yields). A robot in
     several flagged pairs takes the smallest factor (it yields to anyone it must yield to).
     Memoryless: ``liveness.hold`` is :func:`liveness_step`'s.
     """
     flag, _, roles, speed, new_speed = _flags_and_roles(states, moving, params, config)
-    factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
+    factor = speed_scale(new_speed, speed[:, None], params.liveness.speed_floor)
     factor = jnp.min(jnp.where(flag, factor, jnp.inf), axis=1)
     factor = jnp.where(jnp.isfinite(factor), factor, 1.0)
     yields_to = flag & roles
@@ -149,9 +149,9 @@ def set_liveness_decision(states: QuadState, moving: Array, params: SimParams, c
     a flagged partner in the ordering, ``partner``: the slowest such partner.
     """
     flag, _, _, speed, _ = _flags_and_roles(states, moving, params, config)
-    by = "speed" if config.yielding_robot == "slower" else "index"
-    projection = liveness_set.project(speed, flag, params.liveness_zeta, by)
-    factor = speed_scale(projection.speeds, speed, params.speed_floor)
+    by = "speed" if config.fidelity.yielding_robot == "slower" else "index"
+    projection = liveness_set.project(speed, flag, params.liveness.zeta, by)
+    factor = speed_scale(projection.speeds, speed, params.liveness.speed_floor)
     factor = jnp.where(jnp.any(flag, axis=1), factor, 1.0)
     yields_to = projection.leads.T  # [i, j]: j before i in a flagged pair
     partner = jnp.argmin(jnp.where(yields_to, speed[None, :], jnp.inf), axis=1)
@@ -162,7 +162,7 @@ def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array 
                               config: SimConfig) -> LivenessDecision:
     """The liveness step with the threshold relaxed (``SimConfig.relax``, :mod:`lpjax.sim.relax`).
 
-    Pair (i, j) acts with weight w = sigmoid((ell_thresh - ell) / T) (T = ``params.liveness_temperature``
+    Pair (i, j) acts with weight w = sigmoid((ell_thresh - ell) / T) (T = ``params.sensitivity.liveness_temperature``
     [rad]; times the hard approach test with ``liveness_approaching_only``, which switches where
     ell = pi/2, w ~ 0 there; times both robots' ``presence`` (k,), or 1 if None) instead of the flag
     ell <= ell_thresh. Robot i's reference-speed factor is prod_j (1 + w_ij (f_ij - 1)), f_ij the
@@ -171,15 +171,15 @@ def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array 
     ``flagged``, ``yields`` and ``partner`` are the hard step's (the metrics count its activations).
     """
     flag, pair, roles, speed, new_speed = _flags_and_roles(states, moving, params, config)
-    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness_epsilon,
-                                           config.liveness_fold)
-    weight = jax.nn.sigmoid((params.liveness_threshold - geometry.angle) / params.liveness_temperature)
-    if config.liveness_approaching_only:
+    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness.epsilon,
+                                           config.fidelity.liveness_fold)
+    weight = jax.nn.sigmoid((params.liveness.thresh - geometry.angle) / params.sensitivity.liveness_temperature)
+    if config.fidelity.liveness_approaching_only:
         weight = jnp.where(geometry.approach < 0, weight, 0.0)
     weight = jnp.where(pair, weight, 0.0)
     if presence is not None:
         weight = weight * presence[:, None] * presence[None, :]
-    factor = speed_scale(new_speed, speed[:, None], params.speed_floor)
+    factor = speed_scale(new_speed, speed[:, None], params.liveness.speed_floor)
     speed_factor = jnp.prod(1.0 + weight * (factor - 1.0), axis=1)
     yield_weight = 1.0 - jnp.prod(1.0 - jnp.where(roles, weight, 0.0), axis=1)
     yields_to = flag & roles
@@ -189,7 +189,7 @@ def relaxed_liveness_decision(states: QuadState, moving: Array, presence: Array 
 
 
 def liveness_step(states: QuadState, moving: Array, held, params: SimParams, config: SimConfig):
-    """The liveness step with ``config.liveness_hold``: (:class:`LivenessDecision`, the next held state).
+    """The liveness step with ``config.liveness.hold``: (:class:`LivenessDecision`, the next held state).
 
     ``held``: the joint-stage carry, a :class:`lpjax.liveness.hold.HoldState` ((k, k) roles of the
     held pairs), or ``()`` with ``liveness_hold="none"``, where this is :func:`liveness_decision`
@@ -198,15 +198,15 @@ def liveness_step(states: QuadState, moving: Array, held, params: SimParams, con
     pair are recomputed from the current speeds with its roles (:mod:`lpjax.liveness.hold`).
     ``flagged``: any pair acts (flagged now or held).
     """
-    if config.liveness_hold == "none":
-        decide = set_liveness_decision if config.liveness_rule == "set" else liveness_decision
+    if config.liveness.hold == "none":
+        decide = set_liveness_decision if config.liveness.rule == "set" else liveness_decision
         return decide(states, moving, params, config), held
     flag, pair, roles, speed, _ = _flags_and_roles(states, moving, params, config)
-    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness_epsilon,
-                                           config.liveness_fold)
+    geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness.epsilon,
+                                           config.fidelity.liveness_fold)
     pairs, factor, partner, next_held = liveness_hold.hold_step(
-        held, flag, roles, pair, geometry, speed, config.liveness_hold, params.liveness_zeta, params.speed_floor,
-        params.liveness_release_threshold, params.liveness_release_distance, config.liveness_approaching_only)
+        held, flag, roles, pair, geometry, speed, config.liveness.hold, params.liveness.zeta, params.liveness.speed_floor,
+        params.liveness.release_thresh, params.liveness.release_distance, config.fidelity.liveness_approaching_only)
     decision = LivenessDecision(jnp.any(pairs.active), factor, jnp.any(pairs.active & pairs.yields, axis=1), partner)
     return decision, next_held
 
@@ -214,7 +214,7 @@ def liveness_step(states: QuadState, moving: Array, held, params: SimParams, con
 def joint_init(config: SimConfig, dtype):
     """The joint stage's carry: the held pairs (:class:`lpjax.liveness.hold.HoldState`) with a
     liveness hold, else ``()`` (the paper's step keeps no state)."""
-    if config.liveness and config.liveness_hold != "none":
+    if config.controller.liveness and config.liveness.hold != "none":
         return liveness_hold.initial_state(config.num_robots)
     return no_carry(config, dtype)
 
@@ -225,27 +225,27 @@ def no_liveness(k: int, dtype) -> LivenessDecision:
 
 
 def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
-    """The liveness step (``config.liveness``, with ``config.liveness_hold``) for the controlled
+    """The liveness step (``config.controller.liveness``, with ``config.liveness.hold``) for the controlled
     robots; data: a :class:`LivenessDecision` whose ``speed_factor`` is 1 unless the perturbation
     acts on the speed reference; carry: the held pairs (``step.carry`` in, see :func:`joint_init`)."""
     k = config.num_robots
     dtype = step.states.position.dtype
     held = step.carry
-    if config.liveness and config.relax and config.liveness_hold == "none":  # lpjax.sim.relax's smooth threshold
+    if config.controller.liveness and config.relax and config.liveness.hold == "none":  # lpjax.sim.relax's smooth threshold
         decision = relaxed_liveness_decision(step.states, step.controlled, step.presence, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
-    elif config.liveness:
+    elif config.controller.liveness:
         decision, held = liveness_step(step.states, step.controlled, held, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
     else:
         decision = no_liveness(k, dtype)
-    if config.perturbation != "speed_reference":
+    if config.fidelity.perturbation != "speed_reference":
         decision = decision._replace(speed_factor=jnp.ones((k,), dtype))
     return Plan(decision, decision.flagged, held)
 
 
 def joint_without_liveness(step: StepView, scenario: Scenario, params: SimParams, config: SimConfig) -> Plan:
-    """LoL's joint stage: no liveness step whatever ``config.liveness`` says."""
+    """LoL's joint stage: no liveness step whatever ``config.controller.liveness`` says."""
     decision = no_liveness(config.num_robots, step.states.position.dtype)
     return Plan(decision, decision.flagged, step.carry)
 
@@ -261,28 +261,28 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
     (:func:`lpjax.barriers.point_cloud.force_cbf_rows`). One row: the closed-form QP; several: the exact active-set QP
     (:mod:`lpjax.solvers.active_set`), whose infeasible steps count in ``qp_infeasible_steps``."""
     plant = params.plant
-    if config.in_plane:  # the derivatives of h on the clamped plane z = 0
+    if config.cbf.in_plane:  # the derivatives of h on the clamped plane z = 0
         seen = seen._replace(barrier=barrier_lib.barrier_in_plane(seen.barrier),
                              rows=None if seen.rows is None else barrier_lib.rows_in_plane(seen.rows))
     force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
                                           view.previous_position, scenario, params, config)
     if seen.rows is None:
         normal, offset = barrier_lib.force_cbf_constraint(seen.barrier, view.state.velocity, plant.mass,
-                                                          plant.gravity, params.alpha0, params.alpha1)
+                                                          plant.gravity, params.cbf.alpha0, params.cbf.alpha1)
         qp = solve_halfspace_qp(force_nominal, normal, offset)
         return Command(qp.solution, qp.active, qp.feasible, carry)
     owner_velocities = None
     rows = seen.rows
-    if config.neighbor_motion == "margin":  # points fixed, delta grown by the neighbour's approach
-        rows = barrier_lib.neighbor_margin_rows(rows, view.velocities, params.delta, params.control_dt)
-    elif config.neighbor_motion != "none":  # the robots' velocities, then the static obstacles' (zero)
+    if config.cbf.neighbor_motion == "margin":  # points fixed, delta grown by the neighbour's approach
+        rows = barrier_lib.neighbor_margin_rows(rows, view.velocities, params.cbf.delta, params.sim.control_dt)
+    elif config.cbf.neighbor_motion != "none":  # the robots' velocities, then the static obstacles' (zero)
         owner_velocities = jnp.concatenate([view.velocities, jnp.zeros((1, 3), view.velocities.dtype)])
-    if config.barrier == "multi" and config.multi_order == "urgency":  # perception built m + extra candidates
-        rows = barrier_lib.most_urgent_rows(rows, view.state.velocity, owner_velocities, params.alpha1,
-                                            config.multi_count)
+    if config.cbf.barrier == "multi" and config.cbf.multi_order == "urgency":  # perception built m + extra candidates
+        rows = barrier_lib.most_urgent_rows(rows, view.state.velocity, owner_velocities, params.cbf.alpha1,
+                                            config.cbf.multi_count)
     normals, offsets = barrier_lib.force_cbf_rows(rows, view.state.velocity, owner_velocities, plant.mass,
-                                                  plant.gravity, params.alpha0, params.alpha1,
-                                                  reciprocal=config.neighbor_motion == "reciprocal")
+                                                  plant.gravity, params.cbf.alpha0, params.cbf.alpha1,
+                                                  reciprocal=config.cbf.neighbor_motion == "reciprocal")
     if normals.shape[0] == 1:
         qp = solve_halfspace_qp(force_nominal, normals[0], offsets[0])
     else:
@@ -293,14 +293,14 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
 def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimConfig):
     """The released code's perturbation (``fidelity.perturbation=velocity_state``): a yielding robot's
     velocity is rescaled to 1/zeta of its partner's speed after every sub-step. None otherwise."""
-    if config.perturbation != "velocity_state" or not config.liveness:
+    if config.fidelity.perturbation != "velocity_state" or not config.controller.liveness:
         return None
     decision = plan.data
     perturbed = decision.yields[view.robot]
     partner_speed = jnp.linalg.norm(view.velocities[decision.partner[view.robot]])
 
     def after_substep(sub: QuadState) -> QuadState:
-        scaled = velocity_state_perturbation(sub.velocity, partner_speed, params.liveness_zeta)
+        scaled = velocity_state_perturbation(sub.velocity, partner_speed, params.liveness.zeta)
         if decision.yield_weight is not None:  # SimConfig.relax: blended by how much the robot yields
             return sub._replace(velocity=sub.velocity + decision.yield_weight[view.robot] * (scaled - sub.velocity))
         return sub._replace(velocity=jnp.where(perturbed, scaled, sub.velocity))

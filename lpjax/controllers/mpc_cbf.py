@@ -46,7 +46,7 @@ def mpc_command(robot, state: QuadState, view_positions, velocities, present, wa
     others = present & (jnp.arange(config.num_robots) != robot)
     force, next_warm_start, solution = mpc_lib.mpc_force_command(
         state, scenario.goals[robot], view_positions, velocities, others, scenario.method, params.method_params,
-        config.method_config, warm_start, params.plant.mass, params.plant.gravity, params.control_dt)
+        config.method_config, warm_start, params.plant.mass, params.plant.gravity, params.sim.control_dt)
     feasible = (solution.status != mpc_lib.CBF_RELAXED) & (solution.status != mpc_lib.FAILED)
     return force.astype(state.position.dtype), next_warm_start.astype(warm_start.dtype), feasible
 

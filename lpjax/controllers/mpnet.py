@@ -44,8 +44,8 @@ def command(view: RobotView, seen, plan, carry, scenario, params, config, inputs
     """The nominal LQR toward the path: its closest point, the pure-pursuit velocity along it."""
     robot, state, paths = view.robot, view.state, inputs.method
     on_path, path_velocity = path_tracking_reference(
-        state.position, paths.states[robot], paths.mask[robot], params.preferred_speed,
-        params.taper_distance, params.method_params.lookahead)
+        state.position, paths.states[robot], paths.mask[robot], params.nominal.preferred_speed,
+        params.nominal.taper_distance, params.method_params.lookahead)
     force = nominal_force(state.position, state.velocity, on_path, path_velocity, jnp.zeros_like(on_path),
                           params.nominal_gains, params.plant.mass, params.plant.gravity)
     return Command(force, jnp.asarray(False), jnp.asarray(True), carry)

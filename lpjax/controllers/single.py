@@ -14,14 +14,14 @@ import dataclasses
 
 from lpjax.config.schema import ConfigError, error_line
 from lpjax.controllers import lol
-from lpjax.sim.types import RunInputs, SimConfig
+from lpjax.sim.types import RunInputs, SimConfig, replaced
 
 
 def replay_source(config: SimConfig) -> SimConfig:
     """The run whose trajectory the replayed robot follows: the same run under LoL, simulated on
     after a collision, trajectories kept."""
-    return dataclasses.replace(config, method="lol", liveness=False, replayed_robot=-1, record=True,
-                               stop_at_collision=False)
+    return replaced(config, {"method": "lol", "controller.liveness": False, "replayed_robot": -1, "record": True,
+                             "fidelity.stop_at_collision": False})
 
 
 def prepare(positions, scenario, params, config: SimConfig, inputs: RunInputs, rollout) -> RunInputs:

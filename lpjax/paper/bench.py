@@ -103,7 +103,7 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         steps_run += int(np.sum(metrics.steps_run))
         for first in range(0, len(metrics.steps_run), share):
             part = metrics.steps_run[first:first + share]
-            lockstep_steps += len(part) * (int(np.max(part)) if config.early_exit else config.steps)
+            lockstep_steps += len(part) * (int(np.max(part)) if config.sim.early_exit else config.sim.steps)
     wall = time.perf_counter() - started
     cpu = _cpu_seconds() - cpu_before
     compile_s = sweep.compile_seconds(compile_before)
@@ -113,15 +113,15 @@ def run_workload(name: str, runs: int, chunk: int | None, devices: int | None, e
         "workload": name,
         "overrides": overrides,
         "runs": runs,
-        "steps": config.steps,
+        "steps": config.sim.steps,
         "mean_steps_run": round(steps_run / runs, 1),
-        "early_exit": config.early_exit,
-        "substeps": config.substeps,
+        "early_exit": config.sim.early_exit,
+        "substeps": config.sim.substeps,
         "robots": config.num_robots,
         "chunk": min(int(cfg.mc.chunk), runs),  # runs per chunk
         "compiled_batch": chunk_size,  # the chunk padded: each device's share a multiple of batching.LANES
         "devices": width,
-        "nearest": config.nearest,
+        "nearest": config.sim.nearest,
         "wall_s": round(wall, 3),
         "compile_s": round(compile_s, 3),
         "run_s": round(wall - compile_s, 3),

@@ -84,12 +84,15 @@ class SensorConfig:
 
 
 class SensorParams(NamedTuple):
-    """Dynamic sensor parameters: noise [m] (std of the range / depth error), dropout (probability a
-    return is lost), range [m] (longest range / depth returned; ``inf``: unlimited)."""
+    """Dynamic sensor parameters (``sensor.*``'s dynamic keys, each leaf the key's name): robot_radius [m]
+    (the sphere by which robots see each other, and the body in the obstacle-contact test; every sensor),
+    range [m] (longest range / depth returned; ``inf``: unlimited), noise [m] (std of the range / depth
+    error), dropout (probability a return is lost); the last three the ray sensors'."""
 
+    robot_radius: Array
+    range: Array
     noise: Array
     dropout: Array
-    range: Array
 
 
 class SensedCloud(NamedTuple):

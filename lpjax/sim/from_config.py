@@ -10,6 +10,8 @@ program. Every other key is static: each distinct combination is its own group, 
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -19,10 +21,10 @@ from lpjax.dynamics.nominal import NominalGains, lqr_gains
 from lpjax.dynamics.plant import make_plant_params
 from lpjax import controllers
 from lpjax.scenarios.scene import Scenario, make_scenario, obstacle_spheres
-from lpjax.sensing.sensors import SensorConfig, SensorParams
+from lpjax.sensing.sensors import SensorConfig
 from lpjax.config.schema import DYNAMIC_KEYS, ConfigError  # noqa: F401 (re-exported)
 from lpjax.dynamics.tracking import make_tracking_gains
-from lpjax.sim.types import SimConfig, SimParams
+from lpjax.sim.types import CONFIG_SECTIONS, PARAMS_SECTIONS, SimConfig, SimParams
 
 #: ``sim.dtype`` (its choices: :data:`lpjax.config.choices.DTYPES`) -> the JAX float type.
 DTYPES = {name: getattr(jnp, name) for name in choices.DTYPES}
@@ -82,50 +84,34 @@ def controller_of(cfg: DictConfig) -> controllers.Controller:
     return controllers.get(str(cfg.controller.method))
 
 
+#: A static key's value as its declared type (:attr:`lpjax.config.schema.KeySpec.kind`).
+_STATIC_TYPES = {"int": int, "float": float, "bool": bool, "str": str}
+
+
+def static_section(cfg: DictConfig, section: str, cls):
+    """The static tree ``cls`` (a frozen dataclass) of config section ``section``: each field the
+    key ``<section>.<field>``'s value, as the schema declares its type."""
+    return cls(**{f.name: _STATIC_TYPES[schema.KEYS[f"{section}.{f.name}"].kind](cfg[section][f.name])
+                  for f in dataclasses.fields(cls)})
+
+
 def sim_config_from_config(cfg: DictConfig, record: bool = False) -> SimConfig:
+    """The static tree of a composed config: each section's (:data:`~lpjax.sim.types.CONFIG_SECTIONS`)
+    from its keys, and what is derived or picks what runs."""
     return SimConfig(
         num_robots=len(cfg.scenario.starts),
-        steps=int(cfg.sim.steps),
-        substeps=int(cfg.sim.substeps),
-        planar=bool(cfg.fidelity.planar_clamp),
-        order=str(cfg.sim.order),
-        derivatives=str(cfg.fidelity.derivatives),
-        hessian=str(cfg.fidelity.hessian),
-        liveness=bool(cfg.controller.liveness),
-        liveness_fold=bool(cfg.fidelity.liveness_fold),
-        liveness_approaching_only=bool(cfg.fidelity.liveness_approaching_only),
-        liveness_hold=str(cfg.liveness.hold),
-        liveness_rule=str(cfg.liveness.get("rule", "pairwise")),
-        normalize_y=bool(cfg.fidelity.normalize_desired_y),
+        **{section: static_section(cfg, section, cls) for section, cls in CONFIG_SECTIONS.items()},
         record=record,
-        reference_trajectory=str(cfg.fidelity.reference_trajectory),
-        stale_neighbors=bool(cfg.fidelity.stale_neighbors),
-        perturbation=str(cfg.fidelity.perturbation),
-        yielding_robot=str(cfg.fidelity.yielding_robot),
-        stop_at_collision=bool(cfg.fidelity.stop_at_collision),
-        nearest=str(cfg.sim.get("nearest", "matmul")),
-        early_exit=bool(cfg.sim.get("early_exit", True)),
         method=str(cfg.controller.method),
         method_config=controller_of(cfg).static_config(cfg),
-        replayed_robot=int(cfg.controller.get("replayed_robot", -1)),
-        barrier=str(cfg.cbf.barrier),
-        neighbor_motion=str(cfg.cbf.neighbor_motion),
-        multi_count=int(cfg.cbf.multi_count),
-        multi_order=str(cfg.cbf.multi_order),
-        sampling_margin=str(cfg.cbf.sampling_margin),
-        in_plane=bool(cfg.cbf.in_plane),
-        softmin_hessian=str(cfg.cbf.softmin_hessian),
+        replayed_robot=int(cfg.controller.replayed_robot),
         relax=bool(cfg.sensitivity.relax),
-        sensor=sensor_config(cfg),
     )
 
 
 def sensor_config(cfg: DictConfig) -> SensorConfig:
     """The sensor's static settings (``sensor.*``, lpjax.sensing.sensors)."""
-    s = cfg.sensor
-    return SensorConfig(model=str(s.model), horizontal_beams=int(s.horizontal_beams), channels=int(s.channels),
-                        vertical_fov=float(s.vertical_fov), width=int(s.width), height=int(s.height),
-                        fov=float(s.fov), delay=int(s.delay))
+    return static_section(cfg, "sensor", SensorConfig)
 
 
 def _lqr_gains(cfg: DictConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -177,29 +163,9 @@ def sim_params_from_config(cfg: DictConfig) -> SimParams:
         plant=plant,
         nominal_gains=nominal_gains(cfg, dtype),
         tracking_gains=make_tracking_gains(cfg.tracking.attitude_gain, cfg.tracking.rate_gain, dtype),
-        delta=scalar(cfg.cbf.delta),
-        alpha0=scalar(cfg.cbf.alpha0),
-        alpha1=scalar(cfg.cbf.alpha1),
-        softmin_kappa=scalar(cfg.cbf.softmin_kappa),
-        liveness_threshold=scalar(cfg.liveness.thresh),
-        liveness_zeta=scalar(cfg.liveness.zeta),
-        liveness_epsilon=scalar(cfg.liveness.epsilon),
-        liveness_release_threshold=scalar(cfg.liveness.release_thresh),
-        liveness_release_distance=scalar(cfg.liveness.release_distance),
-        speed_floor=scalar(cfg.liveness.speed_floor),
-        preferred_speed=scalar(cfg.nominal.preferred_speed),
-        taper_distance=scalar(cfg.nominal.taper_distance),
-        reference_end_time=scalar(cfg.nominal.reference_end_time),
-        reference_horizon_divisor=scalar(cfg.nominal.reference_horizon_divisor),
-        control_dt=scalar(cfg.sim.control_dt),
-        arrival_radius=scalar(cfg.metrics.arrival_radius),
-        collision_distance=scalar(cfg.metrics.collision_distance),
-        robot_radius=scalar(cfg.sensor.robot_radius),
-        contact_tolerance=scalar(cfg.metrics.contact_tolerance),
-        liveness_temperature=scalar(cfg.sensitivity.liveness_temperature),
-        fade_time=scalar(cfg.sensitivity.fade_time),
-        sensor=SensorParams(noise=scalar(cfg.sensor.noise), dropout=scalar(cfg.sensor.dropout),
-                            range=scalar(cfg.sensor.range)),
+        # each section's tree from its keys (PARAMS_SECTIONS): params.cbf.delta is cbf.delta
+        **{section: cls(**{name: scalar(cfg[section][name]) for name in cls._fields})
+           for section, cls in PARAMS_SECTIONS.items()},
         method_params=controller_of(cfg).dynamic_params(cfg, dtype),
     )
 

@@ -81,14 +81,14 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     scored = stages.score(carry, turns, context, scenario, params)
     with jax.named_scope("metrics"):
         metrics = metrics_lib.update_step_metrics(carry.metrics, scored, turns.diagnostics, plan.activated,
-                                                  params.control_dt, config.stop_at_collision)
+                                                  params.sim.control_dt, config.fidelity.stop_at_collision)
     # like the states, an ended run's joint carry no longer changes
     joint_carry = jax.tree.map(lambda n, o: jnp.where(context.flying, n, o), plan.carry, carry.joint)
     crossing = carry.crossing
     if config.relax:
         previous_distance = jnp.linalg.norm(carry.states.position - scenario.goals, axis=-1)
-        crossing = relax_lib.update_crossing(crossing, previous_distance, scored.goal_distance, params.arrival_radius,
-                                             context.step_start, params.control_dt)
+        crossing = relax_lib.update_crossing(crossing, previous_distance, scored.goal_distance, params.metrics.arrival_radius,
+                                             context.step_start, params.sim.control_dt)
     sensor_carry = carry.sensor
     if sensors_lib.needs_carry(config.sensor):  # the history moves on by this step's start positions
         sensor_carry = sensors_lib.advance_carry(sensor_carry, carry.states.position)
@@ -128,13 +128,13 @@ def drive(carry: RolloutCarry, step: Callable[[RolloutCarry], tuple[RolloutCarry
           per_step: Callable[[RolloutCarry, RolloutCarry], Any] | None = None,
           checkpoint_policy: Callable | None = None) -> tuple[RolloutCarry, Any]:
     """The one loop over a run's control steps: ``step`` (carry -> (next carry, the step's record or
-    None), e.g. :func:`control_step` with its other arguments bound) from ``carry`` for ``config.steps``
+    None), e.g. :func:`control_step` with its other arguments bound) from ``carry`` for ``config.sim.steps``
     steps. Returns the last carry and the per-step outputs stacked over steps (leading axis
-    ``config.steps``; None when nothing is kept).
+    ``config.sim.steps``; None when nothing is kept).
 
     Kept per step: ``per_step(carry before, carry after)`` where given (the gradient mode's trace),
     else the step's own record (:class:`StepRecord`, with ``config.record``). With nothing kept and
-    ``config.early_exit`` the loop is a ``while_loop`` that stops at the run's end: an ended run's
+    ``config.sim.early_exit`` the loop is a ``while_loop`` that stops at the run's end: an ended run's
     carry no longer changes (every update is masked by its status), so stopping there gives the same
     metrics and states (with ``SimConfig.relax`` the same metrics: the relaxed robots fly on,
     unscored); batched by vmap, it runs until every run of the batch has ended -- the batch stops
@@ -145,9 +145,9 @@ def drive(carry: RolloutCarry, step: Callable[[RolloutCarry], tuple[RolloutCarry
     """
     if checkpoint_policy is not None:
         step = jax.checkpoint(step, prevent_cse=False, policy=checkpoint_policy)  # inside a loop: no CSE to prevent
-    if per_step is None and config.early_exit and not config.record:
+    if per_step is None and config.sim.early_exit and not config.record:
         def unfinished(carry):
-            return (carry.step < config.steps) & (carry.metrics.status == metrics_lib.RUNNING)
+            return (carry.step < config.sim.steps) & (carry.metrics.status == metrics_lib.RUNNING)
 
         return jax.lax.while_loop(unfinished, lambda c: step(c)[0], carry), None
 
@@ -155,7 +155,7 @@ def drive(carry: RolloutCarry, step: Callable[[RolloutCarry], tuple[RolloutCarry
         next_carry, record = step(carry)
         return next_carry, record if per_step is None else per_step(carry, next_carry)
 
-    return jax.lax.scan(body, carry, None, length=config.steps)
+    return jax.lax.scan(body, carry, None, length=config.sim.steps)
 
 
 def prepared_inputs(positions: Array, scenario: Scenario, params: SimParams, config: SimConfig,
@@ -173,8 +173,8 @@ def prepared_inputs(positions: Array, scenario: Scenario, params: SimParams, con
 
 def rollout(positions: Array, scenario: Scenario, params: SimParams, config: SimConfig,
             inputs: RunInputs | None = None, seed: Array | int = 0):
-    """Simulate one run from rest at ``positions`` (k, 3) for ``config.steps`` control steps
-    (:func:`drive`: with ``config.early_exit`` and nothing recorded, until the run ends).
+    """Simulate one run from rest at ``positions`` (k, 3) for ``config.sim.steps`` control steps
+    (:func:`drive`: with ``config.sim.early_exit`` and nothing recorded, until the run ends).
 
     ``inputs``: the run's :class:`~lpjax.sim.types.RunInputs` (:func:`prepared_inputs`). ``seed``: the
     run's own seed (uint32), from which the sensor's random draws derive

@@ -133,13 +133,13 @@ def step_context(carry: RolloutCarry, params: SimParams, config: SimConfig, inpu
     dtype = carry.states.position.dtype
     flown, flying, presence, step_start = scored, running, None, None
     if config.relax:
-        step_start = carry.step.astype(dtype) * params.control_dt
+        step_start = carry.step.astype(dtype) * params.sim.control_dt
         flying = relax_lib.flying(metrics.status, planning_failed)
         flying_moving = jnp.broadcast_to(flying, present.shape)
         flown = Participation(jnp.ones_like(present), flying_moving, flying_moving & ~replayed)
-        presence = relax_lib.presence(carry.crossing, step_start, params.fade_time)
+        presence = relax_lib.presence(carry.crossing, step_start, params.sensitivity.fade_time)
     # the shared clock at each robot's turn: one control period per moving robot before it
-    turn_clock = metrics.clock + params.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
+    turn_clock = metrics.clock + params.sim.control_dt * (jnp.cumsum(moving.astype(dtype)) - 1)
     return StepContext(running, planning_failed, replayed, scored, flown, flying, presence, step_start, turn_clock,
                        inputs)
 
@@ -161,9 +161,9 @@ def view_positions(robot: Array, loop_positions: Array, carry: RolloutCarry, con
     after it at their positions from the start of the previous step (simultaneous order: all at
     the previous step's).
     """
-    if not config.stale_neighbors:
+    if not config.fidelity.stale_neighbors:
         return loop_positions
-    if config.order == "simultaneous":
+    if config.sim.order == "simultaneous":
         return carry.previous_positions
     before = jnp.arange(config.num_robots) < robot
     return jnp.where(before[:, None], carry.states.position, carry.previous_positions)
@@ -175,8 +175,8 @@ def robot_view(robot: Array, state: QuadState, loop_states: QuadState, carry: Ro
     this step (in sequential order the robots before it have moved)."""
     seen = view_positions(robot, loop_states.position, carry, config)
     if config.relax:
-        seen = relax_lib.seen_positions(seen, state.position, carry.crossing, context.step_start, params.fade_time,
-                                        params.collision_distance)
+        seen = relax_lib.seen_positions(seen, state.position, carry.crossing, context.step_start, params.sensitivity.fade_time,
+                                        params.metrics.collision_distance)
     return RobotView(robot, state, seen, loop_states.velocity, context.flown.present, context.turn_clock[robot],
                      carry.previous_positions[robot])
 
@@ -200,10 +200,10 @@ def perception_settings(config: SimConfig) -> perception.PerceptionSettings:
     controller = controllers.get(config.method)
     reads = controller.reads_barrier_derivatives
     return perception.PerceptionSettings(
-        derivatives=controller.perception_derivatives(config), hessian=config.hessian, search=config.nearest,
-        barrier=config.barrier if reads else "nearest", neighbor_motion=config.neighbor_motion if reads else "none",
-        multi_count=config.multi_count, multi_order=config.multi_order, sampling_margin=config.sampling_margin,
-        softmin_hessian=config.softmin_hessian)
+        derivatives=controller.perception_derivatives(config), hessian=config.fidelity.hessian, search=config.sim.nearest,
+        barrier=config.cbf.barrier if reads else "nearest", neighbor_motion=config.cbf.neighbor_motion if reads else "none",
+        multi_count=config.cbf.multi_count, multi_order=config.cbf.multi_order, sampling_margin=config.cbf.sampling_margin,
+        softmin_hessian=config.cbf.softmin_hessian)
 
 
 def perceive(view: RobotView, sensing: perception.Sensing | None, scenario: Scenario, params: SimParams,
@@ -212,7 +212,7 @@ def perceive(view: RobotView, sensing: perception.Sensing | None, scenario: Scen
     with jax.named_scope("perceive"):
         return perception.sense_and_perceive(
             config.sensor, params.sensor, sensing, view.robot, view.state.position, view.positions, view.present,
-            scenario, params.delta, params.robot_radius, perception_settings(config), params.softmin_kappa)
+            scenario, params.cbf.delta, params.sensor.robot_radius, perception_settings(config), params.cbf.softmin_kappa)
 
 
 def command(view: RobotView, seen: perception.Perception, plan: Plan, carry: Any, scenario: Scenario,
@@ -225,19 +225,19 @@ def command(view: RobotView, seen: perception.Perception, plan: Plan, carry: Any
 def track(state: QuadState, force: Array, params: SimParams, config: SimConfig) -> tuple[Array, Array]:
     """Stage 2c: thrust () [N] and moment (3,) [N m] that track ``force`` (3,) [N] from ``state``."""
     with jax.named_scope("track"):
-        return force_tracking(state, force, params.tracking_gains, params.plant.inertia, config.normalize_y)
+        return force_tracking(state, force, params.tracking_gains, params.plant.inertia, config.fidelity.normalize_desired_y)
 
 
 def integrate(view: RobotView, plan: Plan, thrust: Array, moment: Array, step: Array, context: StepContext,
               params: SimParams, config: SimConfig) -> QuadState:
-    """Stage 2d: the robot's state after ``config.substeps`` RK4 sub-steps under ``thrust``, ``moment``
+    """Stage 2d: the robot's state after ``config.sim.substeps`` RK4 sub-steps under ``thrust``, ``moment``
     (with the controller's sub-step filter, where it has one); the replayed robot then goes where its
     recording went at control step ``step``."""
     with jax.named_scope("integrate"):
         controller = controllers.get(config.method)
         after_substep = None if controller.substep_filter is None else controller.substep_filter(
             view, plan, params, config)
-        new_state = advance(view.state, thrust, moment, params.plant, config.substeps, config.planar,
+        new_state = advance(view.state, thrust, moment, params.plant, config.sim.substeps, config.fidelity.planar_clamp,
                             after_substep=after_substep)
         if config.replayed_robot >= 0:
             inputs = context.inputs
@@ -299,7 +299,7 @@ def order(carry: RolloutCarry, plan: Plan, context: StepContext, scenario: Scena
         return robot_turn(robot, loop_states, carry, plan, context, scenario, params, config)
 
     with jax.named_scope("order"):
-        if config.order == "simultaneous":
+        if config.sim.order == "simultaneous":
             return jax.vmap(turn, in_axes=(0, None))(jnp.arange(k), carry.states)
 
         def body(robot, turns):
@@ -322,7 +322,7 @@ def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scen
         moving, controlled, present = context.scored.moving, context.scored.controlled, context.scored.present
         non_finite = ~jnp.all(turns.finite) & running
         goal_distance = jnp.linalg.norm(states.position - scenario.goals, axis=-1)
-        newly_arrived = moving & (goal_distance <= params.arrival_radius)
+        newly_arrived = moving & (goal_distance <= params.metrics.arrival_radius)
         arrived = carry.arrived | newly_arrived
         # collisions between robots that were present this step
         diff = states.position[:, None, :] - states.position[None, :, :]
@@ -330,13 +330,13 @@ def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scen
         index = jnp.arange(k)
         pair = present[:, None] & present[None, :] & (index[:, None] < index[None, :])
         pair_distance = jnp.where(pair, distance, metrics_lib.NO_DISTANCE)
-        robot_collision = jnp.any(pair_distance < params.collision_distance - params.contact_tolerance)
+        robot_collision = jnp.any(pair_distance < params.metrics.collision_distance - params.metrics.contact_tolerance)
         # a robot whose body (radius robot_radius) reaches into the static cloud has hit an obstacle
-        into_obstacle = controlled & (turns.diagnostics.static_clearance < params.robot_radius
-                                      - params.contact_tolerance)
+        into_obstacle = controlled & (turns.diagnostics.static_clearance < params.sensor.robot_radius
+                                      - params.metrics.contact_tolerance)
         obstacle_collision = jnp.any(into_obstacle)
         # the many-robot metrics' who collided: each robot of a colliding pair, a body into the obstacles
-        in_pair_collision = pair & (pair_distance < params.collision_distance - params.contact_tolerance)
+        in_pair_collision = pair & (pair_distance < params.metrics.collision_distance - params.metrics.contact_tolerance)
         robot_collided = jnp.any(in_pair_collision, axis=0) | jnp.any(in_pair_collision, axis=1) | into_obstacle
         speed = jnp.linalg.norm(states.velocity, axis=-1)
         in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)

@@ -3,9 +3,10 @@ hashable: each distinct value compiles its own program), dynamic parameters (:cl
 traced arrays: a sweep over them never recompiles) and per-run inputs computed before a rollout
 (:class:`RunInputs`).
 
-Both hold the settings of every stage (perception, the controllers, tracking, the plant, metrics):
-one flat table that :mod:`lpjax.sim.from_config` fills from the composed Hydra config, so a stage
-reads only its own fields. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`);
+Both hold one tree per config section, each field named as its key (``config.cbf.barrier`` is the
+key ``cbf.barrier``, ``params.liveness.thresh`` is ``liveness.thresh``): :mod:`lpjax.sim.from_config`
+builds each section's tree from the schema's declarations (:data:`CONFIG_SECTIONS`,
+:data:`PARAMS_SECTIONS`), so a stage reads its keys by their own names. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`);
 a method's own settings are its subtrees in the generic slots ``SimConfig.method_config``,
 ``SimParams.method_params`` and ``RunInputs.method``, which only the method reads (nothing here
 names one).
@@ -14,12 +15,12 @@ names one).
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import Any, Mapping, NamedTuple
 
 import jax.numpy as jnp
 from jax import Array
 
-from lpjax.config import choices
+from lpjax.config import choices, schema
 from lpjax.config.choices import (  # noqa: F401 (re-exported: the choices of sim.order and fidelity.*)
     DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS,
 )
@@ -28,93 +29,140 @@ from lpjax.dynamics.plant import PlantParams
 from lpjax.sensing.sensors import SensorConfig, SensorParams
 from lpjax.dynamics.tracking import TrackingGains
 
-#: SimConfig's fields with declared choices -> (the config key they come from, its choices in
-#: :mod:`lpjax.config.choices`). The schema refuses a bad value of the key on the command line;
-#: this table lets a SimConfig built or replaced directly (tests, scripts, the gradient mode) refuse
-#: one too, from the same declarations. ``nearest`` also takes the gradient mode's ``indexed``.
-CHOICE_FIELDS = {
-    "order": ("sim.order", choices.ORDERS),
-    "nearest": ("sim.nearest", choices.SEARCHES),
-    "derivatives": ("fidelity.derivatives", choices.DERIVATIVES),
-    "hessian": ("fidelity.hessian", choices.HESSIANS),
-    "reference_trajectory": ("fidelity.reference_trajectory", choices.REFERENCE_TRAJECTORIES),
-    "perturbation": ("fidelity.perturbation", choices.PERTURBATIONS),
-    "yielding_robot": ("fidelity.yielding_robot", choices.YIELDING_ROBOTS),
-    "liveness_hold": ("liveness.hold", choices.HOLDS),
-    "liveness_rule": ("liveness.rule", choices.RULES),
-    "barrier": ("cbf.barrier", choices.BARRIERS),
-    "neighbor_motion": ("cbf.neighbor_motion", choices.NEIGHBOR_MOTIONS),
-    "softmin_hessian": ("cbf.softmin_hessian", choices.SOFTMIN_CURVATURES),
-    "multi_count": ("cbf.multi_count", choices.MULTI_COUNTS),
-    "multi_order": ("cbf.multi_order", choices.MULTI_ORDERS),
-    "sampling_margin": ("cbf.sampling_margin", choices.SAMPLING_MARGINS),
-}
+# --- static: one frozen dataclass per config section, each field the key's own name ---------------
+
+
+@dataclasses.dataclass(frozen=True)
+class SimSettings:
+    """``sim.*``'s static keys: steps (control steps per run), substeps (RK4 sub-steps per control
+    step), order (:data:`ORDERS`), nearest (the nearest-point search, :data:`lpjax.config.choices.SEARCHES`:
+    ``sim.nearest``'s or the gradient mode's ``indexed``), early_exit (stop a batch's loop once its runs
+    have ended)."""
+
+    steps: int = 400
+    substeps: int = 20
+    order: str = "sequential"
+    nearest: str = "matmul"
+    early_exit: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class FidelityConfig:
+    """``fidelity.*``'s static keys (where the paper and its released code differ; the paper's values):
+    the reference, the barrier's derivatives and Hessian, force tracking's normalised desired y axis, the
+    plant's planar clamp, stale neighbours, the liveness angle's fold and approach test, the liveness
+    perturbation, the yielding robot, whether a collision stops the run."""
+
+    reference_trajectory: str = "goal_velocity"
+    derivatives: str = "analytic"
+    hessian: str = "plane"
+    normalize_desired_y: bool = True
+    planar_clamp: bool = True
+    stale_neighbors: bool = False
+    liveness_fold: bool = True
+    liveness_approaching_only: bool = True
+    perturbation: str = "speed_reference"
+    yielding_robot: str = "slower"
+    stop_at_collision: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CbfConfig:
+    """``cbf.*``'s static keys: what the constraint is built from (barrier) and its variants, read by
+    perception and LivePoint's command (:mod:`lpjax.barriers`)."""
+
+    barrier: str = "nearest"
+    softmin_hessian: str = "obstacle"
+    multi_count: int = 2
+    multi_order: str = "distance"
+    in_plane: bool = False
+    sampling_margin: str = "none"
+    neighbor_motion: str = "none"
+
+
+@dataclasses.dataclass(frozen=True)
+class LivenessConfig:
+    """``liveness.*``'s static keys: hold (:mod:`lpjax.liveness.hold`) and rule (pairwise or the
+    k-robot set, :mod:`lpjax.liveness.robot_set`)."""
+
+    hold: str = "none"
+    rule: str = "pairwise"
+
+
+@dataclasses.dataclass(frozen=True)
+class ControllerConfig:
+    """``controller.*``'s static key read by a stage: liveness (apply LivePoint's liveness step). The
+    method and the replayed robot pick what runs, and are :class:`SimConfig`'s own fields."""
+
+    liveness: bool = True
+
+
+#: SimConfig's section fields -> their dataclass; each field of one is the key ``<section>.<field>``
+#: of :mod:`lpjax.config.schema` (tests/sim/test_trees.py checks both ways).
+CONFIG_SECTIONS = {"sim": SimSettings, "fidelity": FidelityConfig, "cbf": CbfConfig, "liveness": LivenessConfig,
+                   "controller": ControllerConfig, "sensor": SensorConfig}
+
+#: Keys whose values a SimConfig built or replaced directly (tests, scripts, the gradient mode) may
+#: take beyond the schema's choices: ``sim.nearest`` also takes the gradient mode's ``indexed``.
+EXTRA_CHOICES = {"sim.nearest": choices.SEARCHES}
+
+
+def _check_section(section: str, tree) -> None:
+    """Refuse a section value that its key's declaration refuses (:func:`lpjax.config.schema.value_error`:
+    type, range, choices), as the schema refuses it on the command line; raises ValueError."""
+    for field in dataclasses.fields(tree):
+        key, value = f"{section}.{field.name}", getattr(tree, field.name)
+        if key in EXTRA_CHOICES:
+            problem = None if value in EXTRA_CHOICES[key] else f"one of {EXTRA_CHOICES[key]}"
+        else:
+            problem = schema.value_error(schema.KEYS[key], value)
+        if problem is not None:
+            raise ValueError(f"{key}: {value!r} is not {problem}")
 
 
 @dataclasses.dataclass(frozen=True)
 class SimConfig:
-    """Static settings: each distinct value compiles its own program.
+    """Static settings: each distinct value compiles its own program (hashable).
 
-    By stage: the run (num_robots, steps, substeps, order, stale_neighbors, early_exit, record,
-    stop_at_collision); the plant (planar); perception (derivatives, hessian, nearest); the method
-    (``method``, a name in :data:`lpjax.controllers.METHODS`, and its settings: barrier,
-    neighbor_motion, multi_count and softmin_hessian of the CBF (``cbf.*``, read by perception and
-    LivePoint's command); liveness and its flags, liveness_hold, reference_trajectory, perturbation,
-    yielding_robot for LivePoint; ``method_config``: the method's own static subtree
-    (``Controller.static_config``, hashable; ``()`` for a method without one); replayed_robot, a
-    robot that replays a recorded trajectory, read by the rollout as a scripted robot); force tracking
-    (normalize_y); ``sensor``: the sensor model and its static settings
-    (:class:`lpjax.sensing.sensors.SensorConfig`); ``relax`` (``sensitivity.relax``): the gradient mode's smooth liveness threshold,
-    arrival and run end (:mod:`lpjax.sim.relax`; off: the simulator as it is).
+    One tree per config section, each field named as its key (``config.cbf.barrier`` is ``cbf.barrier``):
+    ``sim`` (:class:`SimSettings`), ``fidelity`` (:class:`FidelityConfig`), ``cbf`` (:class:`CbfConfig`),
+    ``liveness`` (:class:`LivenessConfig`), ``controller`` (:class:`ControllerConfig`), ``sensor`` (the
+    sensor model and its static settings, :class:`lpjax.sensing.sensors.SensorConfig`). Besides them,
+    what is derived or picks what runs: num_robots (from ``scenario.starts``); record (keep the
+    trajectory); ``method`` (``controller.method``, a name in :data:`lpjax.controllers.METHODS`);
+    ``method_config``: the method's own static subtree (``Controller.static_config``, hashable; ``()``
+    for a method without one); replayed_robot (``controller.replayed_robot``: a robot that replays a
+    recorded trajectory, read by the rollout as a scripted robot); relax (``sensitivity.relax``): the
+    gradient mode's smooth liveness threshold, arrival and run end (:mod:`lpjax.sim.relax`; off: the
+    simulator as it is).
     """
 
     num_robots: int
-    steps: int = 400
-    substeps: int = 20
-    planar: bool = True
-    order: str = "sequential"
-    derivatives: str = "analytic"
-    hessian: str = "plane"
-    liveness: bool = True
-    liveness_fold: bool = True
-    liveness_approaching_only: bool = True
-    liveness_hold: str = "none"
-    liveness_rule: str = "pairwise"
-    normalize_y: bool = True
+    sim: SimSettings = SimSettings()
+    fidelity: FidelityConfig = FidelityConfig()
+    cbf: CbfConfig = CbfConfig()
+    liveness: LivenessConfig = LivenessConfig()
+    controller: ControllerConfig = ControllerConfig()
+    sensor: SensorConfig = SensorConfig()
     record: bool = False
-    reference_trajectory: str = "goal_velocity"
-    stale_neighbors: bool = False
-    perturbation: str = "speed_reference"
-    yielding_robot: str = "slower"
-    stop_at_collision: bool = True
-    nearest: str = "matmul"
-    early_exit: bool = True
     method: str = "livepoint"
     method_config: Any = ()
     replayed_robot: int = -1
-    barrier: str = "nearest"
-    neighbor_motion: str = "none"
-    multi_count: int = 2
-    multi_order: str = "distance"
-    sampling_margin: str = "none"
-    in_plane: bool = False
-    softmin_hessian: str = "obstacle"
     relax: bool = False
-    sensor: SensorConfig = SensorConfig()
 
     def __post_init__(self):
-        for name, (key, allowed) in CHOICE_FIELDS.items():
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"{key}: {getattr(self, name)!r} is not one of {allowed}")
-        if self.liveness_rule == "set":  # the set rule's projection acts through the reference speed, per step
-            for key, value, needed in (("liveness.hold", self.liveness_hold, "none"),
-                                       ("fidelity.perturbation", self.perturbation, "speed_reference"),
+        for section in CONFIG_SECTIONS:
+            if section != "sensor":  # SensorConfig checks itself
+                _check_section(section, getattr(self, section))
+        if self.liveness.rule == "set":  # the set rule's projection acts through the reference speed, per step
+            for key, value, needed in (("liveness.hold", self.liveness.hold, "none"),
+                                       ("fidelity.perturbation", self.fidelity.perturbation, "speed_reference"),
                                        ("sensitivity.relax", self.relax, False)):
                 if value != needed:
                     raise ValueError(f"liveness.rule=set: needs {key}={needed} (got {value!r})")
-        if self.barrier != "nearest" and self.derivatives != "analytic":
-            raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
-                             "is the nearest-point barrier's)")
+        if self.cbf.barrier != "nearest" and self.fidelity.derivatives != "analytic":
+            raise ValueError(f"cbf.barrier={self.cbf.barrier}: needs fidelity.derivatives=analytic (the quadratic "
+                             "fit is the nearest-point barrier's)")
         try:  # the whole SimConfig is a static argument: the method's subtree must hash like the rest
             hash(self.method_config)
         except TypeError:
@@ -125,53 +173,117 @@ class SimConfig:
                              f"in [0, {self.num_robots})")
 
 
+# --- dynamic: one NamedTuple per config section, each leaf the key's own name ----------------------
+
+
+class SimStepParams(NamedTuple):
+    """``sim.*``'s dynamic key: control_dt [s], the control period (the step clock)."""
+
+    control_dt: Array
+
+
+class CbfParams(NamedTuple):
+    """``cbf.*``'s dynamic keys: delta [m], the safety distance; alpha0 [1/s^2] and alpha1 [1/s], the
+    CBF gains; softmin_kappa [1/m^2], the soft-min barrier's sharpness (``cbf.barrier=softmin``)."""
+
+    delta: Array
+    alpha0: Array
+    alpha1: Array
+    softmin_kappa: Array
+
+
+class LivenessParams(NamedTuple):
+    """``liveness.*``'s dynamic keys: zeta, the required speed ratio (>= 1); thresh [rad], the flagging
+    threshold on the liveness angle; epsilon [m^2/s], the liveness angle's epsilon; speed_floor [m/s]:
+    below it a robot's speed is not scaled; release_thresh [rad] and release_distance [m]: the release
+    rules of ``liveness.hold`` (``angle``, ``passed``; :mod:`lpjax.liveness.hold`)."""
+
+    zeta: Array
+    thresh: Array
+    epsilon: Array
+    speed_floor: Array
+    release_thresh: Array
+    release_distance: Array
+
+
+class NominalParams(NamedTuple):
+    """``nominal.*``'s dynamic keys that reach the step as they are (the LQR weights reach it as
+    :class:`~lpjax.dynamics.nominal.NominalGains`): preferred_speed [m/s] and taper_distance [m] of the
+    goal-velocity reference; reference_end_time [s] and reference_horizon_divisor of the rebuilt
+    cosine reference (Ts = (end - t) / divisor)."""
+
+    preferred_speed: Array
+    taper_distance: Array
+    reference_end_time: Array
+    reference_horizon_divisor: Array
+
+
+class MetricsParams(NamedTuple):
+    """``metrics.*``'s dynamic keys: arrival_radius [m]; collision_distance [m] between robot centres;
+    contact_tolerance [m]: a contact counts as a collision only beyond it (centre distance <
+    collision_distance - tolerance, obstacle clearance < sensor.robot_radius - tolerance)."""
+
+    arrival_radius: Array
+    collision_distance: Array
+    contact_tolerance: Array
+
+
+class SensitivityParams(NamedTuple):
+    """``sensitivity.*``'s dynamic keys the rollout reads: liveness_temperature [rad] and fade_time [s],
+    the relaxations' (``SimConfig.relax``, :mod:`lpjax.sim.relax`; unused without it). The outcomes'
+    own settings are the gradient mode's (:mod:`lpjax.studies.sensitivity`)."""
+
+    liveness_temperature: Array
+    fade_time: Array
+
+
+#: SimParams' section fields -> their NamedTuple; each field of one is the key ``<section>.<field>``
+#: of :mod:`lpjax.config.schema` (tests/sim/test_trees.py checks both ways).
+PARAMS_SECTIONS = {"sim": SimStepParams, "cbf": CbfParams, "liveness": LivenessParams, "nominal": NominalParams,
+                   "metrics": MetricsParams, "sensitivity": SensitivityParams, "sensor": SensorParams}
+
+
 class SimParams(NamedTuple):
     """Dynamic parameters of one run (all traced arrays; a batch stacks them).
 
-    delta [m]: CBF safety distance; alpha0 [1/s^2], alpha1 [1/s]: CBF gains; softmin_kappa [1/m^2]: the
-    soft-min barrier's sharpness (``cbf.barrier=softmin``); liveness_threshold
-    [rad]; liveness_zeta: required speed ratio (>= 1); liveness_epsilon: the liveness function's
-    epsilon; liveness_release_threshold [rad] and liveness_release_distance [m]: the release rules
-    of ``SimConfig.liveness_hold`` (``angle``, ``passed``; :mod:`lpjax.liveness.hold`);
-    speed_floor [m/s]: below it a robot's speed is not scaled; preferred_speed [m/s] and
-    taper_distance [m] of the goal-velocity reference; reference_end_time [s] and
-    reference_horizon_divisor of the rebuilt cosine reference (Ts = (end - t) / divisor);
-    control_dt [s]; arrival_radius, collision_distance, robot_radius [m]; contact_tolerance [m]: a
-    contact counts as a collision only beyond it (centre distance < collision_distance - tolerance,
-    obstacle clearance < robot_radius - tolerance);
-    liveness_temperature [rad] and fade_time [s]: the relaxations' (``SimConfig.relax``,
-    :mod:`lpjax.sim.relax`; unused without it); sensor: the ray sensors' noise, dropout and range
-    (:class:`lpjax.sensing.sensors.SensorParams`; unused by the exact sensor); method_params: the
-    method's own dynamic subtree (``Controller.dynamic_params``, traced; ``()`` for a method without
-    one).
+    One tree per config section, each leaf named as its key (``params.cbf.delta`` is ``cbf.delta``, a
+    scalar array in ``sim.dtype``): ``sim`` (:class:`SimStepParams`), ``cbf`` (:class:`CbfParams`),
+    ``liveness`` (:class:`LivenessParams`), ``nominal`` (:class:`NominalParams`), ``metrics``
+    (:class:`MetricsParams`), ``sensitivity`` (:class:`SensitivityParams`), ``sensor`` (the robots'
+    sphere radius and the ray sensors' noise, dropout and range,
+    :class:`lpjax.sensing.sensors.SensorParams`). Besides them, the trees derived from several keys:
+    plant (``plant.*``, ``fidelity.divide_by_mass``, the sub-step), nominal_gains (the LQR gains of
+    ``plant.mass``, ``nominal.state_weight``, ``nominal.input_weight``), tracking_gains
+    (``tracking.*``), and method_params: the method's own dynamic subtree (``Controller.dynamic_params``,
+    traced; ``()`` for a method without one).
     """
 
     plant: PlantParams
     nominal_gains: NominalGains
     tracking_gains: TrackingGains
-    delta: Array
-    alpha0: Array
-    alpha1: Array
-    softmin_kappa: Array
-    liveness_threshold: Array
-    liveness_zeta: Array
-    liveness_epsilon: Array
-    liveness_release_threshold: Array
-    liveness_release_distance: Array
-    speed_floor: Array
-    preferred_speed: Array
-    taper_distance: Array
-    reference_end_time: Array
-    reference_horizon_divisor: Array
-    control_dt: Array
-    arrival_radius: Array
-    collision_distance: Array
-    robot_radius: Array
-    contact_tolerance: Array
-    liveness_temperature: Array
-    fade_time: Array
-    sensor: SensorParams | None = None
+    sim: SimStepParams
+    cbf: CbfParams
+    liveness: LivenessParams
+    nominal: NominalParams
+    metrics: MetricsParams
+    sensitivity: SensitivityParams
+    sensor: SensorParams
     method_params: Any = ()
+
+
+def replaced(tree, changes: Mapping[str, Any]):
+    """``tree`` (a SimConfig or SimParams, or one of their sections) with the values at dotted paths
+    replaced: ``replaced(config, {"cbf.barrier": "multi"})`` is ``config`` with ``config.cbf.barrier``
+    "multi"; the path of a config key is the key itself. NamedTuples by ``_replace``, frozen
+    dataclasses by :func:`dataclasses.replace` (which checks them again)."""
+    by_head: dict[str, dict] = {}
+    for path, value in changes.items():
+        head, _, rest = path.partition(".")
+        by_head.setdefault(head, {})[rest] = value
+    new = {}
+    for head, inner in by_head.items():
+        new[head] = inner[""] if "" in inner else replaced(getattr(tree, head), inner)
+    return tree._replace(**new) if hasattr(tree, "_replace") else dataclasses.replace(tree, **new)
 
 
 class RunInputs(NamedTuple):

@@ -136,17 +136,17 @@ def arrival_times(trace: Trace, params, scenario, config):
     distance = jnp.sqrt(jnp.sum((trace.position - goals) ** 2, axis=-1))  # (T, k)
     start = jnp.sqrt(jnp.sum((trace.start - goals) ** 2, axis=-1))  # (k,)
     previous = jnp.concatenate([start[None], distance[:-1]], axis=0)
-    radius = params.arrival_radius
+    radius = params.metrics.arrival_radius
     crossed = distance <= radius
     first = jax.lax.stop_gradient(jnp.argmax(crossed, axis=0))  # (k,) the step (0 if never)
     columns = jnp.arange(distance.shape[1])
     before, after = previous[first, columns], distance[first, columns]
     drop = before - after
     fraction = jnp.clip((before - radius) / jnp.where(drop > 0, drop, 1.0), 0.0, 1.0)
-    dt = params.control_dt
+    dt = params.sim.control_dt
     arrived = jnp.any(crossed, axis=0)
     steps = distance.shape[0]
-    never = steps * dt + (distance[-1] - radius) / jnp.maximum(params.preferred_speed, 1e-3)
+    never = steps * dt + (distance[-1] - radius) / jnp.maximum(params.nominal.preferred_speed, 1e-3)
     return jnp.where(arrived, dt * (first + fraction), never)
 
 
@@ -355,11 +355,11 @@ def gradient_config(cfg):
     from lpjax.sim.from_config import sim_config_from_config
 
     config = sim_config_from_config(cfg)
-    if config.derivatives == "quadratic_fit":
+    if config.fidelity.derivatives == "quadratic_fit":
         nearest = "direct"  # the pruned fit samples (lpjax.barriers.fit_samples) are a custom_vmap rule
     else:
-        nearest = "indexed" if config.nearest == "matmul" else config.nearest
-    return dataclasses.replace(config, early_exit=False, record=False, nearest=nearest)
+        nearest = "indexed" if config.sim.nearest == "matmul" else config.sim.nearest
+    return dataclasses.replace(config, record=False, sim=dataclasses.replace(config.sim, early_exit=False, nearest=nearest))
 
 
 def _inputs(cfg):
@@ -446,7 +446,7 @@ CHECKPOINT = True
 
 
 def traced_rollout(positions, scenario, params, config, inputs=None, clearance: bool = False) -> Trace:
-    """One run from rest at ``positions`` (k, 3) for ``config.steps`` steps as a :class:`Trace`: the
+    """One run from rest at ``positions`` (k, 3) for ``config.sim.steps`` steps as a :class:`Trace`: the
     rollout's loop (:func:`lpjax.sim.rollout.drive`, the fixed-length scan of
     :func:`lpjax.sim.rollout.control_step`) with each step under ``jax.checkpoint`` (the backward pass
     stores one carry per step and recomputes the step's inside from it) and the trace kept per step."""
@@ -466,10 +466,10 @@ def traced_rollout(positions, scenario, params, config, inputs=None, clearance: 
     def trace(before, after):
         """The step's row of the Trace: the robots' states after it and their weight."""
         if config.relax:
-            weight = relax_lib.presence(after.crossing, after.step.astype(dtype) * params.control_dt, params.fade_time)
+            weight = relax_lib.presence(after.crossing, after.step.astype(dtype) * params.sim.control_dt, params.sensitivity.fade_time)
         else:  # 1 while the robot was on its way at the step's start and the run running
             weight = (~before.arrived & (before.metrics.status == metrics_lib.RUNNING)).astype(dtype)
-        extra = static_clearance(after.states.position, scenario, config.nearest) if clearance else None
+        extra = static_clearance(after.states.position, scenario, config.sim.nearest) if clearance else None
         return after.states.position, after.states.velocity, weight, extra
 
     # the backward pass recomputes the step from its carry, but keeps the nearest slots the indexed

@@ -224,7 +224,7 @@ def run_group(plan: GroupPlan, configs, grid_keys, store, progress):
         counts = [int((plan.point == index).sum()) for index, _ in plan.members]
         stacked = batching.stack_params([sim_params_from_config(cfg) for _, cfg in plan.members], counts)
         stacked = jax.tree.map(np.asarray, stacked)  # host copies: cheap to index per block
-        control_dt = stacked.control_dt
+        control_dt = stacked.sim.control_dt
         last = time.perf_counter()
         for start, stop in missing:
             # one block = one batch of exactly one chunk, padded to the full chunk (repeating its last

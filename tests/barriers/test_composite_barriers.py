@@ -5,7 +5,6 @@ scipy's LP for feasibility and proxsuite for the QP solutions; then the safety p
 tests/test_safety_properties.py for each barrier.
 """
 
-import dataclasses
 import math
 
 import jax
@@ -30,6 +29,7 @@ from lpjax.sensing.cloud import PointCloud
 from lpjax.dynamics.plant import advance, rest_state
 from lpjax.solvers.closed_form import solve_halfspace_qp
 from lpjax.scenarios.scene import make_scenario
+from lpjax.sim.types import replaced
 
 # ----- the soft-min barrier itself -----
 
@@ -187,7 +187,7 @@ def test_pruning_bound_is_negligible_where_the_constraint_acts(name):
     queries = rng.uniform([-1.2, -1.2, 0.0], [1.2, 3.0, 0.0], size=(400, 3))
     others = rng.uniform([-1.2, -1.2, 0.0], [1.2, 3.0, 0.0], size=(400, 3))
     f = jax.jit(jax.vmap(lambda q, o: cb.softmin_rows(0, q, jnp.stack([q, o]), jnp.ones(2, bool), scenario,
-                                                      params.delta, params.robot_radius, params.softmin_kappa)))
+                                                      params.cbf.delta, params.sensor.robot_radius, params.cbf.softmin_kappa)))
     rows, bound = f(jnp.asarray(queries), jnp.asarray(others))
     near = np.asarray(rows.value[:, 0]) <= 0.05
     assert near.sum() > 20
@@ -727,13 +727,13 @@ def test_in_plane_constraint_leaves_the_vertical_force_nominal(barrier):
     k = scenario.starts.shape[0]
     forces = {}
     for in_plane in (False, True):
-        config = dataclasses.replace(sim, barrier=barrier, multi_count=3, in_plane=in_plane)
+        config = replaced(sim, {"cbf.barrier": barrier, "cbf.multi_count": 3, "cbf.in_plane": in_plane})
         position = jnp.array([0.1 + 0.5 * 0.5, 2.0 - 0.25 - 0.1 - 0.02, 0.0])  # 2 cm outside the gap's edge
         state = rest_state(position)._replace(velocity=jnp.array([0.3, 0.8, 0.0]))
         positions = jnp.stack([position, jnp.array([0.75, 0.0, 0.0])])
-        seen = perception.perceive(0, position, positions, jnp.ones(k, bool), scenario, params.delta,
-                                   params.robot_radius,
-                                   perception.PerceptionSettings(hessian=config.hessian, barrier=barrier,
+        seen = perception.perceive(0, position, positions, jnp.ones(k, bool), scenario, params.cbf.delta,
+                                   params.sensor.robot_radius,
+                                   perception.PerceptionSettings(hessian=config.fidelity.hessian, barrier=barrier,
                                                                  multi_count=3))
         data = livepoint.no_liveness(k, position.dtype)
         view = RobotView(jnp.asarray(0), state, positions, jnp.zeros_like(positions), jnp.ones(k, bool),
@@ -747,10 +747,10 @@ def test_in_plane_constraint_leaves_the_vertical_force_nominal(barrier):
     assert abs(plane[2] - nominal_plane[2]) < 1e-12
     # the in-plane gradient is the derivative of h(x, y, 0) (nearest point held)
     q = jnp.array([0.2, 1.6, 0.0])
-    info = perception.perceive(0, q, positions, jnp.ones(k, bool), scenario, params.delta, params.robot_radius).barrier
+    info = perception.perceive(0, q, positions, jnp.ones(k, bool), scenario, params.cbf.delta, params.sensor.robot_radius).barrier
     flat = barrier_lib.barrier_in_plane(info)
     point = np.asarray(info.nearest_point)
-    h = lambda x: float(np.sum((x - point) ** 2) - float(params.delta) ** 2)  # noqa: E731
+    h = lambda x: float(np.sum((x - point) ** 2) - float(params.cbf.delta) ** 2)  # noqa: E731
     eps = 1e-6
     fd = [(h(np.asarray(q) + eps * e) - h(np.asarray(q) - eps * e)) / (2 * eps) for e in np.eye(3)[:2]]
     np.testing.assert_allclose(np.asarray(flat.gradient), [*fd, 0.0], rtol=1e-7, atol=1e-9)
@@ -764,10 +764,10 @@ def test_config_keys_reach_the_simulator():
     cfg = compose_config("scenario=doorway", "cbf.barrier=multi", "cbf.multi_count=3", "cbf.neighbor_motion=velocity",
                          "cbf.softmin_kappa=250", "cbf.softmin_hessian=exact", "cbf.multi_order=urgency")
     sim = config_lib.sim_config_from_config(cfg)
-    assert sim.multi_order == "urgency"
+    assert sim.cbf.multi_order == "urgency"
     params = config_lib.sim_params_from_config(cfg)
-    assert (sim.barrier, sim.multi_count, sim.neighbor_motion, sim.softmin_hessian) == ("multi", 3, "velocity", "exact")
-    assert float(params.softmin_kappa) == 250.0
+    assert (sim.cbf.barrier, sim.cbf.multi_count, sim.cbf.neighbor_motion, sim.cbf.softmin_hessian) == ("multi", 3, "velocity", "exact")
+    assert float(params.cbf.softmin_kappa) == 250.0
     assert "cbf.softmin_kappa" in schema.DYNAMIC_KEYS and "cbf.barrier" not in schema.DYNAMIC_KEYS
     default = config_lib.sim_config_from_config(compose_config())
     assert (default.barrier, default.neighbor_motion, default.softmin_hessian) == ("nearest", "none", "obstacle")
@@ -809,8 +809,8 @@ def test_composite_barriers_need_analytic_derivatives():
                                                  r"fidelity.derivatives=quadratic_fit"):
         compose_config("fidelity=reference", "cbf.barrier=softmin")
     with pytest.raises(ValueError, match="needs fidelity.derivatives=analytic"):
-        dataclasses.replace(config_lib.sim_config_from_config(compose_config()), barrier="multi",
-                            derivatives="quadratic_fit")
+        replaced(config_lib.sim_config_from_config(compose_config()), {"cbf.barrier": "multi",
+                                                                        "fidelity.derivatives": "quadratic_fit"})
 
 
 # ----- the safety properties, for each barrier (the forest, float64; cf. tests/test_safety_properties.py) -----
@@ -826,15 +826,15 @@ def forest():
 
     def program(barrier, steps):
         if (barrier, steps) not in programs:
-            config = dataclasses.replace(sim, barrier=barrier)
+            config = replaced(sim, {"cbf.barrier": barrier})
 
             def control_step(state, goal):
                 sc = scenario._replace(goals=goal[None])
                 thrust, moment, _ = robot_command(0, state, state.position[None], jnp.ones((1,), bool), 1.0, 0.0,
                                                   state.position, sc, params, config)
-                final, sub = advance(state, thrust, moment, params.plant, config.substeps, config.planar,
+                final, sub = advance(state, thrust, moment, params.plant, config.sim.substeps, config.fidelity.planar_clamp,
                                      record_substeps=True)
-                h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.delta))(sub.position)
+                h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(sub.position)
                 own = jax.vmap(lambda q: own_barrier(barrier, q))(sub.position)
                 return final, (h, own)
 
@@ -845,17 +845,17 @@ def forest():
     def own_barrier(barrier, q):
         """The barrier the constraint keeps (the soft-min's own value; else the nearest point's)."""
         if barrier != "softmin":
-            return barrier_value(q, scenario.static_cloud, params.delta)
-        rows, _ = cb.softmin_rows(0, q, q[None], jnp.ones((1,), bool), scenario, params.delta, params.robot_radius,
-                                  params.softmin_kappa)
+            return barrier_value(q, scenario.static_cloud, params.cbf.delta)
+        rows, _ = cb.softmin_rows(0, q, q[None], jnp.ones((1,), bool), scenario, params.cbf.delta, params.sensor.robot_radius,
+                                  params.cbf.softmin_kappa)
         return rows.value[0]
 
     centers = np.asarray(cfg.scenario.obstacles.centers, float)
     clearance = jax.jit(lambda q: jnp.sqrt(jnp.min(jnp.sum((scenario.static_cloud.points - q) ** 2, axis=-1))))
     return {"centers": np.concatenate([centers, np.zeros((len(centers), 1))], axis=1),
             "radii": np.full(len(centers), float(cfg.scenario.obstacles.radii)), "program": program,
-            "own": jax.jit(own_barrier, static_argnums=0), "clearance": clearance, "delta": float(params.delta),
-            "dt": float(params.control_dt)}
+            "own": jax.jit(own_barrier, static_argnums=0), "clearance": clearance, "delta": float(params.cbf.delta),
+            "dt": float(params.sim.control_dt)}
 
 
 def near_sphere(forest, index, bearing, gap):

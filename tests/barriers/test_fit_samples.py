@@ -260,7 +260,7 @@ ROLLOUT_SCRIPT = textwrap.dedent("""
         params = batching.stack_params([sim_params_from_config(cfg)], [runs])
         seeds = np.array([run_seed(0, i) for i in range(runs)], np.uint32)
         metrics, _ = batching.simulate_chunk(seeds, np.full(runs, 0.02), np.arange(runs) == 0, scenario, params, config)
-        return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.control_dt))
+        return run_rows(jax.tree.map(np.asarray, metrics), np.asarray(params.sim.control_dt))
 
     base = sys.argv[1:] + ["fidelity=reference"]
     direct, fast = rows(base + ["sim.nearest=direct", "sim.early_exit=false"]), rows(base + ["sim.nearest=matmul"])

@@ -42,7 +42,7 @@ def test_single_replays_the_lol_robot_and_flies_the_other_exactly_as_lol(name):
     overrides = (f"scenario={name}", "sim.steps=160", "fidelity.stop_at_collision=false", "sim.dtype=float64")
     _, scenario, single, params = build("controller=single", *overrides)
     _, _, lol, _ = build("controller=lol", *overrides)
-    assert single.replayed_robot == 0 and not single.liveness
+    assert single.replayed_robot == 0 and not single.controller.liveness
     single_metrics, single_records = simulate(scenario, params, dataclasses.replace(single, record=True), 3)
     lol_metrics, lol_records = simulate(scenario, params, dataclasses.replace(lol, record=True), 3)
     np.testing.assert_allclose(single_records.position, lol_records.position, rtol=0, atol=1e-9)

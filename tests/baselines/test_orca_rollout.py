@@ -22,7 +22,7 @@ def build(*overrides):
 
 def test_scenario_obstacles_are_the_spheres_as_rvo2_polygons():
     cfg, scenario, sim, params = build("scenario=doorway")
-    assert sim.method == "orca" and not sim.liveness
+    assert sim.method == "orca" and not sim.controller.liveness
     centers = np.asarray(cfg.scenario.obstacles.centers, np.float64)
     expected = orca.process_obstacles(orca.disc_polygons(centers, np.full(len(centers), 0.25), 16))
     assert isinstance(scenario.method, orca.Obstacles)
@@ -43,7 +43,7 @@ def test_robot_command_flies_the_orca_velocity_with_the_nominal_velocity_law():
                                          state.position, scenario, params, sim, command)
     force = orca.velocity_tracking_force(command, state.velocity, params.nominal_gains, params.plant.mass,
                                          params.plant.gravity)
-    expected = force_tracking(state, force, params.tracking_gains, params.plant.inertia, sim.normalize_y)
+    expected = force_tracking(state, force, params.tracking_gains, params.plant.inertia, sim.fidelity.normalize_desired_y)
     np.testing.assert_allclose(thrust, expected[0], rtol=1e-12)
     np.testing.assert_allclose(moment, expected[1], rtol=1e-12, atol=1e-15)
     assert not bool(diag.constraint_active)

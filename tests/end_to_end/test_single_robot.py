@@ -28,16 +28,16 @@ def test_single_robot_reaches_goal_with_h_nonnegative_at_every_substep():
         thrust, moment, diag = robot_command(
             0, state, states.position, present, 1.0, 0.0, state.position, scenario, params, sim
         )
-        final, substeps = advance(state, thrust, moment, params.plant, sim.substeps, sim.planar, record_substeps=True)
-        h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.delta))(substeps.position)
+        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp, record_substeps=True)
+        h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(substeps.position)
         return jax.tree.map(lambda x: x[None], final), h
 
     states = jax.tree.map(lambda x: x[None], rest_state(scenario.starts[0]))
     min_h, arrived_at = np.inf, None
-    for k in range(sim.steps):
+    for k in range(sim.sim.steps):
         states, h = step(states)
         min_h = min(min_h, float(jnp.min(h)))
-        if float(jnp.linalg.norm(states.position[0] - scenario.goals[0])) <= float(params.arrival_radius):
+        if float(jnp.linalg.norm(states.position[0] - scenario.goals[0])) <= float(params.metrics.arrival_radius):
             arrived_at = k
             break
     assert arrived_at is not None, "robot did not reach its goal"

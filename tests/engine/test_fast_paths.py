@@ -159,7 +159,7 @@ EQUALITY_SCRIPT = textwrap.dedent("""
             seeds, np.full(runs, float(cfg.mc.init_noise)), np.arange(runs) == 0, params, scenario, config,
             int(cfg.mc.chunk), devices=devices)]
         metrics = jax.tree.map(lambda *x: np.concatenate(x), *out)
-        return run_rows(metrics, np.asarray(params.control_dt))
+        return run_rows(metrics, np.asarray(params.sim.control_dt))
 
     report = {}
     for name, overrides, runs in json.loads(sys.argv[1]):

@@ -23,6 +23,7 @@ from lpjax.controllers import livepoint
 from lpjax.controllers.base import StepView
 from lpjax.liveness.pairwise import liveness_angle
 from lpjax.dynamics.plant import QuadState
+from lpjax.sim.types import replaced
 
 THRESH = math.pi / 4 - math.atan(0.5)
 
@@ -151,7 +152,7 @@ def test_hold_none_is_the_paper_step_and_a_first_hold_step_equals_it(rule):
             np.testing.assert_array_equal(got, want)
         flagged += int(paper.flagged)
         for hold in ("angle", "passed"):
-            held_sim = dataclasses.replace(sim, liveness_hold=hold)
+            held_sim = replaced(sim, {"liveness.hold": hold})
             first = joint(states, liveness_hold.initial_state(k), params, held_sim, moving)
             np.testing.assert_array_equal(first.data.flagged, paper.flagged)
             np.testing.assert_array_equal(first.data.yields, paper.yields)
@@ -180,7 +181,7 @@ def test_three_robots_held_and_fresh_pairs():
     expected[0, 1] = expected[1, 2] = True
     np.testing.assert_array_equal(plan.carry.yields, expected)
     # the paper's step sees only the fresh pair
-    paper = joint(THREE, (), params, dataclasses.replace(sim, liveness_hold="none"))
+    paper = joint(THREE, (), params, replaced(sim, {"liveness.hold": "none"}))
     np.testing.assert_allclose(paper.data.speed_factor, [1.0, 0.68, 1.36 / 1.2], rtol=1e-12)
 
 
@@ -249,7 +250,7 @@ def test_config_checks():
     with pytest.raises(ConfigError, match="release_distance"):
         compose_config("liveness.hold=passed", "liveness.release_distance=0")
     sim, params = setup("passed", "liveness.release_distance=1.5")
-    assert sim.liveness_hold == "passed" and float(params.liveness_release_distance) == 1.5
+    assert sim.liveness.hold == "passed" and float(params.liveness.release_distance) == 1.5
     assert float(setup("none")[1].liveness_release_threshold) == pytest.approx(math.pi / 4)
     from lpjax.config.schema import DYNAMIC_KEYS
 

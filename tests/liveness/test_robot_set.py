@@ -25,6 +25,7 @@ from lpjax.sim.from_config import ConfigError
 from lpjax.controllers import livepoint
 from lpjax.liveness.pairwise import project_to_liveness_set
 from lpjax.dynamics.plant import QuadState
+from lpjax.sim.types import replaced
 
 project = jax.jit(liveness_set.project, static_argnames="by")
 project_onto_cone = jax.jit(liveness_set.project_onto_cone)
@@ -405,7 +406,7 @@ def test_livepoint_step_three_robots_by_hand():
     from lpjax.controllers.base import StepView
 
     plan = jax.jit(lambda st: livepoint.joint(StepView(st, moving, moving, jnp.asarray(True), jnp.asarray(0), ()),
-                                              None, params, dataclasses.replace(sim, liveness_rule="set")))(states)
+                                              None, params, replaced(sim, {"liveness.rule": "set"})))(states)
     np.testing.assert_allclose(plan.data.speed_factor, setwise.speed_factor, rtol=0)
 
 
@@ -485,7 +486,7 @@ def test_livepoint_set_step_derivatives_match_difference_quotients():
     @jax.jit
     def outcome(velocity, zeta):
         states = QuadState(position, velocity, jnp.broadcast_to(jnp.eye(3), (3, 3, 3)), jnp.zeros((3, 3)))
-        decision = livepoint.set_liveness_decision(states, jnp.ones(3, bool), params._replace(liveness_zeta=zeta), sim)
+        decision = livepoint.set_liveness_decision(states, jnp.ones(3, bool), replaced(params, {"liveness.zeta": zeta}), sim)
         return weights @ decision.speed_factor
 
     grad_v, grad_zeta = jax.jit(jax.grad(outcome, argnums=(0, 1)))(velocity, jnp.asarray(2.0))
@@ -500,7 +501,7 @@ def test_livepoint_set_step_derivatives_match_difference_quotients():
 
 def test_config_checks():
     sim = config_lib.sim_config_from_config(compose_config("liveness.rule=set"))
-    assert sim.liveness_rule == "set"
+    assert sim.liveness.rule == "set"
     assert config_lib.sim_config_from_config(compose_config()).liveness_rule == "pairwise"
     for overrides, text in [
         (["liveness.rule=sets"], "did you mean set"),
@@ -515,7 +516,7 @@ def test_config_checks():
             compose_config(*overrides)
         assert len(str(error.value).splitlines()) == 1
     with pytest.raises(ValueError, match="liveness.rule=set: needs liveness.hold=none"):
-        dataclasses.replace(sim, liveness_hold="passed")
+        replaced(sim, {"liveness.hold": "passed"})
     from lpjax.config.schema import DYNAMIC_KEYS
 
     assert "liveness.rule" not in DYNAMIC_KEYS

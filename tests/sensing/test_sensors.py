@@ -218,19 +218,19 @@ def test_delay_in_a_rollout_sees_the_recorded_positions():
     step = jax.jit(lambda c: rollout.control_step(c, scenario, params, sim))
     carry = rollout.initial_carry(scenario.starts, sim, 5)
     starts = []
-    for _ in range(sim.steps):
+    for _ in range(sim.sim.steps):
         starts.append(np.asarray(carry.states.position))
         carry, _ = step(carry)
     np.testing.assert_array_equal(carry.sensor.history, np.stack(starts[-3:]))
     delayed = jnp.asarray(starts[-3])
     sensing = perception.Sensing(delayed, None, carry.states.velocity[0], scenario.goals[0])
     seen = perception.sense_and_perceive(sim.sensor, params.sensor, sensing, 0, carry.states.position[0],
-                                         carry.states.position, jnp.ones(2, bool), scenario, params.delta,
-                                         params.robot_radius)
+                                         carry.states.position, jnp.ones(2, bool), scenario, params.cbf.delta,
+                                         params.sensor.robot_radius)
     at_delayed = perception.perceive(0, carry.states.position[0], delayed, jnp.ones(2, bool), scenario,
-                                     params.delta, params.robot_radius)
+                                     params.cbf.delta, params.sensor.robot_radius)
     now = perception.perceive(0, carry.states.position[0], carry.states.position, jnp.ones(2, bool), scenario,
-                              params.delta, params.robot_radius)
+                              params.cbf.delta, params.sensor.robot_radius)
     np.testing.assert_array_equal(seen.barrier.value, at_delayed.barrier.value)
     np.testing.assert_array_equal(seen.scored_value, now.barrier.value)
 

@@ -19,6 +19,7 @@ from lpjax.dynamics.plant import QuadState, advance, make_plant_params, state_de
 from lpjax.controllers.livepoint import liveness_decision
 from lpjax.sim.rollout import initial_carry, rollout, view_positions
 from lpjax.scenarios.scene import make_scenario
+from lpjax.sim.types import replaced
 
 FIDELITY_DIR = __import__("pathlib").Path(__file__).resolve().parents[2] / "conf" / "fidelity"
 
@@ -108,8 +109,8 @@ def test_stale_views_see_each_other_robot_one_move_late(order):
     carry, sim = three_robot_carry()
     start = carry.states.position
     loop = start + 0.5  # the positions after the robots before have moved (sequential)
-    stale = dataclasses.replace(sim, num_robots=3, order=order, stale_neighbors=True)
-    fresh = dataclasses.replace(stale, stale_neighbors=False)
+    stale = replaced(sim, {"num_robots": 3, "sim.order": order, "fidelity.stale_neighbors": True})
+    fresh = replaced(stale, {"fidelity.stale_neighbors": False})
     for robot in range(3):
         np.testing.assert_array_equal(view_positions(robot, loop, carry, fresh), loop)
         seen = np.asarray(view_positions(robot, loop, carry, stale))
@@ -157,7 +158,7 @@ def test_quadratic_fit_derivatives_reach_the_controller():
     state = QuadState(jnp.array([0.45, 0.2, 0.0]), jnp.array([0.3, 0.0, 0.0]), jnp.eye(3), jnp.zeros(3))
     args = (0, state, state.position[None], jnp.array([True]), 1.0, 0.5, state.position, one_point, params)
     fitted = robot_command(*args, sim)
-    analytic = robot_command(*args, dataclasses.replace(sim, derivatives="analytic", hessian="point"))
+    analytic = robot_command(*args, replaced(sim, {"fidelity.derivatives": "analytic", "fidelity.hessian": "point"}))
     assert bool(fitted[2].constraint_active)  # the constraint shapes the command
     for a, b in zip(jax.tree.leaves(fitted), jax.tree.leaves(analytic)):
         np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
@@ -211,7 +212,7 @@ def test_presets_set_every_flag_and_the_readme_table_documents_each():
     # composed, the reference preset reaches the simulator's static and dynamic settings
     cfg = compose_config("fidelity=reference")
     sim, params = config_lib.sim_config_from_config(cfg), config_lib.sim_params_from_config(cfg)
-    assert (sim.reference_trajectory, sim.perturbation, sim.yielding_robot) == ("rebuilt_cosine", "velocity_state", "lower_index")
-    assert sim.stale_neighbors and not sim.stop_at_collision and not sim.normalize_y and sim.derivatives == "quadratic_fit"
+    assert (sim.fidelity.reference_trajectory, sim.fidelity.perturbation, sim.fidelity.yielding_robot) == ("rebuilt_cosine", "velocity_state", "lower_index")
+    assert sim.fidelity.stale_neighbors and not sim.fidelity.stop_at_collision and not sim.fidelity.normalize_desired_y and sim.fidelity.derivatives == "quadratic_fit"
     assert float(params.plant.acceleration_divisor) == 1.0
-    np.testing.assert_allclose(float(params.liveness_threshold), 0.3)
+    np.testing.assert_allclose(float(params.liveness.thresh), 0.3)

@@ -9,6 +9,7 @@ from lpjax.engine import batching
 from lpjax.sim import metrics
 from lpjax.sim import from_config as config_lib
 from lpjax.scenarios.scene import make_scenario, run_seed
+from lpjax.sim.types import replaced
 
 
 def build(cfg, scenario=None):
@@ -68,8 +69,8 @@ def test_early_exit_equals_the_fixed_length_scan():
         nominal = np.zeros(count, bool)
         early = batching.simulate_chunk(seeds, noises, nominal, scenario, stacked, sim)
         scan = batching.simulate_chunk(seeds, noises, nominal, scenario, stacked,
-                                       dataclasses.replace(sim, early_exit=False))
-    assert sim.early_exit
+                                       replaced(sim, {"sim.early_exit": False}))
+    assert sim.sim.early_exit
     for name, value in early[0]._asdict().items():
         np.testing.assert_array_equal(np.asarray(value), np.asarray(getattr(scan[0], name)), err_msg=name)
     status = np.asarray(early[0].status)

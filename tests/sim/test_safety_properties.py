@@ -34,15 +34,15 @@ REST_STEPS = 50
 @pytest.fixture(scope="module")
 def forest():
     cfg, scenario, sim, params = simulation_inputs("scenario=forest", "sim.dtype=float64")
-    assert scenario.starts.dtype == jnp.float64 and sim.planar
+    assert scenario.starts.dtype == jnp.float64 and sim.fidelity.planar_clamp
 
     def control_step(state, goal):
         """One control step from ``state`` towards ``goal``: the state after it and h at every sub-step."""
         sc = scenario._replace(goals=goal[None])
         thrust, moment, _ = robot_command(0, state, state.position[None], jnp.ones((1,), bool), 1.0, 0.0,
                                           state.position, sc, params, sim)
-        final, substeps = advance(state, thrust, moment, params.plant, sim.substeps, sim.planar, record_substeps=True)
-        h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.delta))(substeps.position)
+        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp, record_substeps=True)
+        h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(substeps.position)
         return final, h
 
     def steps(state, goal, count):
@@ -52,7 +52,7 @@ def forest():
     centers = np.asarray(cfg.scenario.obstacles.centers, float)
     return {"centers": np.concatenate([centers, np.zeros((len(centers), 1))], axis=1),
             "radii": np.full(len(centers), float(cfg.scenario.obstacles.radii)), "one": jax.jit(control_step), "rest": jax.jit(lambda s, g: steps(s, g, REST_STEPS)), "clearance": clearance,
-            "delta": float(params.delta), "dt": float(params.control_dt)}
+            "delta": float(params.cbf.delta), "dt": float(params.sim.control_dt)}
 
 
 coordinate_x = st.floats(-1.3, 1.6)
@@ -115,7 +115,7 @@ def liveness():
         decision = liveness_decision(states, jnp.ones((2,), bool), params, sim)
         return decision.speed_factor, decision.flagged
 
-    return factors, float(params.liveness_threshold)
+    return factors, float(params.liveness.thresh)
 
 
 vector = st.lists(st.floats(-2.0, 2.0), min_size=3, max_size=3)

@@ -46,7 +46,7 @@ def test_traced_rollout_and_rollout_end_in_the_same_states():
     rollout's (the early-exit while_loop) drive the same control step: the same final states, bit for
     bit, and the trace's last row is the final state."""
     _, scenario, config, params = two_robot_inputs("mc.init_noise=0.05")
-    assert config.early_exit and not config.relax
+    assert config.sim.early_exit and not config.relax
     positions = scenario.starts + jnp.asarray([[0.03, -0.02, 0.0], [-0.01, 0.04, 0.0]], scenario.starts.dtype)
 
     def both(positions):
@@ -54,7 +54,7 @@ def test_traced_rollout_and_rollout_end_in_the_same_states():
         return states, sensitivity.traced_rollout(positions, scenario, params, config)
 
     states, trace = jax.jit(both)(positions)
-    assert trace.position.shape == (config.steps, 2, 3)
+    assert trace.position.shape == (config.sim.steps, 2, 3)
     np.testing.assert_array_equal(trace.position[-1], states.position)
     np.testing.assert_array_equal(trace.velocity[-1], states.velocity)
     assert float(jnp.max(jnp.abs(trace.position[-1] - positions))) > 0.02  # the robots moved (from rest)
@@ -83,7 +83,7 @@ def test_perception_settings_follow_the_method():
     """Perception reads the constraint's rows only for a method that builds its constraint from them."""
     _, _, config, _ = two_robot_inputs("cbf.barrier=multi", "cbf.neighbor_motion=velocity")
     settings = stages.perception_settings(config)
-    assert (settings.barrier, settings.neighbor_motion, settings.search) == ("multi", "velocity", config.nearest)
+    assert (settings.barrier, settings.neighbor_motion, settings.search) == ("multi", "velocity", config.sim.nearest)
     blind = stages.perception_settings(dataclasses.replace(config, method="orca"))
     assert (blind.barrier, blind.neighbor_motion) == ("nearest", "none")
     hash(settings)  # static: a jit cache key

@@ -30,6 +30,7 @@ from lpjax.controllers import livepoint
 from lpjax.liveness.pairwise import liveness_angle, threshold_from_zeta
 from lpjax.dynamics.plant import QuadState
 from lpjax.config.schema import ConfigError
+from lpjax.sim.types import replaced
 
 KEYS = ["liveness.zeta", "cbf.delta", "cbf.alpha0", "cbf.alpha1", "nominal.preferred_speed", "plant.mass",
         "mc.init_noise"]
@@ -99,10 +100,10 @@ def test_tangents_follow_the_config_map():
     np.testing.assert_allclose(params.nominal_gains.position_gain[0], 0.0, atol=1e-8)
     assert params.plant.mass[0] == pytest.approx(1.0, rel=1e-8)
     assert params.plant.acceleration_divisor[0] == pytest.approx(1.0, rel=1e-8)
-    assert params.liveness_threshold[1] == pytest.approx(1 / (1 + zeta ** 2), rel=1e-7)
-    assert params.liveness_zeta[1] == pytest.approx(1.0, rel=1e-8)
+    assert params.liveness.thresh[1] == pytest.approx(1 / (1 + zeta ** 2), rel=1e-7)
+    assert params.liveness.zeta[1] == pytest.approx(1.0, rel=1e-8)
     assert noise.tolist() == pytest.approx([0.0, 0.0, 1.0, 0.0], rel=1e-8)
-    assert params.delta.tolist() == pytest.approx([0.0, 0.0, 0.0, 1.0], rel=1e-8)
+    assert params.cbf.delta.tolist() == pytest.approx([0.0, 0.0, 0.0, 1.0], rel=1e-8)
     moved = [path for path, leaf in jax.tree_util.tree_leaves_with_path(params) if np.any(leaf[3] != 0)]
     assert len(moved) == 1, moved  # cbf.delta moves delta alone
     assert np.all(np.isfinite(np.concatenate([np.ravel(x) for x in jax.tree.leaves(params)])))  # inf leaves stay 0
@@ -181,19 +182,19 @@ def test_relaxed_liveness_step():
                                   ([(0.0, -0.4), (-0.9, 0.0)], [(0.0, 0.58), (1.16, 0.0)])):
         states = _states(positions, velocities)
         hard = hard_step(states)
-        sharp = relaxed_step(states, params._replace(liveness_temperature=jnp.asarray(1e-4)))
+        sharp = relaxed_step(states, replaced(params, {"sensitivity.liveness_temperature": jnp.asarray(1e-4)}))
         np.testing.assert_allclose(sharp.speed_factor, hard.speed_factor, rtol=1e-12)
         assert bool(sharp.flagged) == bool(hard.flagged)
     states = _states([(0.0, -1.0), (-1.0, 0.0)], [(0.0, 0.9), (1.0, 0.0)])
     dp = states.position[1] - states.position[0]
     dv = states.velocity[1] - states.velocity[0]
-    near = params._replace(liveness_threshold=liveness_angle(dp, dv, 1e-8, True) + 0.01)  # on the sigmoid's slope
+    near = replaced(params, {"liveness.thresh": liveness_angle(dp, dv, 1e-8, True) + 0.01})  # on the sigmoid's slope
 
     def factor(thresh):
-        return livepoint.relaxed_liveness_decision(states, moving, None, near._replace(liveness_threshold=thresh),
+        return livepoint.relaxed_liveness_decision(states, moving, None, replaced(near, {"liveness.thresh": thresh}),
                                                    config).speed_factor[0]
 
-    t, h = near.liveness_threshold, 1e-6
+    t, h = near.liveness.thresh, 1e-6
     slope, value = jax.jit(jax.grad(factor)), jax.jit(factor)
     assert float(slope(t)) == pytest.approx(float((value(t + h) - value(t - h)) / (2 * h)), rel=1e-6)
     assert float(slope(t)) < 0  # a lower threshold flags less: the slower robot slows less
