@@ -110,7 +110,8 @@ def main() -> None:
 
     parts = {"control step (all)": full, "perception + command (k robots)": commands,
              "nearest point, direct (k robots)": distances_direct,
-             "nearest point, matmul (k robots)": distances_matmul, f"plant: {config.sim.substeps} RK4 sub-steps (k robots)": plant}
+             "nearest point, matmul (k robots)": distances_matmul,
+             f"plant: {config.sim.substeps} RK4 sub-steps (k robots)": plant}
     total = None
     print(f"chunk={args.chunk} robots={k} cloud={scenario.static_cloud.points.shape[0]}+"
           f"{(k - 1) * scenario.robot_sphere_unit.shape[0]} points  jax {jax.__version__} {jax.devices()[0]}")

@@ -70,7 +70,8 @@ def nominal_force_command(robot, state: QuadState, speed_factor, reference_time,
         reference_acceleration = jnp.zeros_like(state.position)
     else:
         reference_position, reference_velocity, reference_acceleration = rebuilt_cosine_reference(
-            reference_time, stale_start, goal, params.nominal.reference_end_time, params.nominal.reference_horizon_divisor
+            reference_time, stale_start, goal, params.nominal.reference_end_time,
+            params.nominal.reference_horizon_divisor
         )
         reference_velocity = speed_factor * reference_velocity
     return nominal_force(
@@ -205,8 +206,9 @@ def liveness_step(states: QuadState, moving: Array, held, params: SimParams, con
     geometry = liveness_hold.pair_geometry(states.position, states.velocity, params.liveness.epsilon,
                                            config.fidelity.liveness_fold)
     pairs, factor, partner, next_held = liveness_hold.hold_step(
-        held, flag, roles, pair, geometry, speed, config.liveness.hold, params.liveness.zeta, params.liveness.speed_floor,
-        params.liveness.release_thresh, params.liveness.release_distance, config.fidelity.liveness_approaching_only)
+        held, flag, roles, pair, geometry, speed, config.liveness.hold, params.liveness.zeta,
+        params.liveness.speed_floor, params.liveness.release_thresh, params.liveness.release_distance,
+        config.fidelity.liveness_approaching_only)
     decision = LivenessDecision(jnp.any(pairs.active), factor, jnp.any(pairs.active & pairs.yields, axis=1), partner)
     return decision, next_held
 
@@ -231,7 +233,8 @@ def joint(step: StepView, scenario: Scenario, params: SimParams, config: SimConf
     k = config.num_robots
     dtype = step.states.position.dtype
     held = step.carry
-    if config.controller.liveness and config.relax and config.liveness.hold == "none":  # lpjax.sim.relax's smooth threshold
+    # lpjax.sim.relax's smooth threshold
+    if config.controller.liveness and config.relax and config.liveness.hold == "none":
         decision = relaxed_liveness_decision(step.states, step.controlled, step.presence, params, config)
         decision = decision._replace(flagged=decision.flagged & step.running)
     elif config.controller.liveness:

@@ -44,7 +44,8 @@ def joint(step: StepView, scenario, params, config) -> Plan:
     """The ORCA velocities (k, 2) [m/s] of the moving robots."""
     velocity = orca_lib.orca_velocity_command(
         step.states.position, step.states.velocity, scenario.goals, step.moving, scenario.method,
-        params.method_params, params.nominal.preferred_speed, params.nominal.taper_distance, config.method_config.max_neighbors,
+        params.method_params, params.nominal.preferred_speed, params.nominal.taper_distance,
+        config.method_config.max_neighbors,
     ).velocity
     return Plan(velocity, jnp.asarray(False))
 

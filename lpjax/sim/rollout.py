@@ -87,8 +87,8 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     crossing = carry.crossing
     if config.relax:
         previous_distance = jnp.linalg.norm(carry.states.position - scenario.goals, axis=-1)
-        crossing = relax_lib.update_crossing(crossing, previous_distance, scored.goal_distance, params.metrics.arrival_radius,
-                                             context.step_start, params.sim.control_dt)
+        crossing = relax_lib.update_crossing(crossing, previous_distance, scored.goal_distance,
+                                             params.metrics.arrival_radius, context.step_start, params.sim.control_dt)
     sensor_carry = carry.sensor
     if sensors_lib.needs_carry(config.sensor):  # the history moves on by this step's start positions
         sensor_carry = sensors_lib.advance_carry(sensor_carry, carry.states.position)

@@ -175,8 +175,8 @@ def robot_view(robot: Array, state: QuadState, loop_states: QuadState, carry: Ro
     this step (in sequential order the robots before it have moved)."""
     seen = view_positions(robot, loop_states.position, carry, config)
     if config.relax:
-        seen = relax_lib.seen_positions(seen, state.position, carry.crossing, context.step_start, params.sensitivity.fade_time,
-                                        params.metrics.collision_distance)
+        seen = relax_lib.seen_positions(seen, state.position, carry.crossing, context.step_start,
+                                        params.sensitivity.fade_time, params.metrics.collision_distance)
     return RobotView(robot, state, seen, loop_states.velocity, context.flown.present, context.turn_clock[robot],
                      carry.previous_positions[robot])
 
@@ -200,9 +200,10 @@ def perception_settings(config: SimConfig) -> perception.PerceptionSettings:
     controller = controllers.get(config.method)
     reads = controller.reads_barrier_derivatives
     return perception.PerceptionSettings(
-        derivatives=controller.perception_derivatives(config), hessian=config.fidelity.hessian, search=config.sim.nearest,
-        barrier=config.cbf.barrier if reads else "nearest", neighbor_motion=config.cbf.neighbor_motion if reads else "none",
-        multi_count=config.cbf.multi_count, multi_order=config.cbf.multi_order, sampling_margin=config.cbf.sampling_margin,
+        derivatives=controller.perception_derivatives(config), hessian=config.fidelity.hessian,
+        search=config.sim.nearest, barrier=config.cbf.barrier if reads else "nearest",
+        neighbor_motion=config.cbf.neighbor_motion if reads else "none", multi_count=config.cbf.multi_count,
+        multi_order=config.cbf.multi_order, sampling_margin=config.cbf.sampling_margin,
         softmin_hessian=config.cbf.softmin_hessian)
 
 
@@ -212,7 +213,8 @@ def perceive(view: RobotView, sensing: perception.Sensing | None, scenario: Scen
     with jax.named_scope("perceive"):
         return perception.sense_and_perceive(
             config.sensor, params.sensor, sensing, view.robot, view.state.position, view.positions, view.present,
-            scenario, params.cbf.delta, params.sensor.robot_radius, perception_settings(config), params.cbf.softmin_kappa)
+            scenario, params.cbf.delta, params.sensor.robot_radius, perception_settings(config),
+            params.cbf.softmin_kappa)
 
 
 def command(view: RobotView, seen: perception.Perception, plan: Plan, carry: Any, scenario: Scenario,
@@ -225,7 +227,8 @@ def command(view: RobotView, seen: perception.Perception, plan: Plan, carry: Any
 def track(state: QuadState, force: Array, params: SimParams, config: SimConfig) -> tuple[Array, Array]:
     """Stage 2c: thrust () [N] and moment (3,) [N m] that track ``force`` (3,) [N] from ``state``."""
     with jax.named_scope("track"):
-        return force_tracking(state, force, params.tracking_gains, params.plant.inertia, config.fidelity.normalize_desired_y)
+        return force_tracking(state, force, params.tracking_gains, params.plant.inertia,
+                              config.fidelity.normalize_desired_y)
 
 
 def integrate(view: RobotView, plan: Plan, thrust: Array, moment: Array, step: Array, context: StepContext,
@@ -336,7 +339,8 @@ def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scen
                                       - params.metrics.contact_tolerance)
         obstacle_collision = jnp.any(into_obstacle)
         # the many-robot metrics' who collided: each robot of a colliding pair, a body into the obstacles
-        in_pair_collision = pair & (pair_distance < params.metrics.collision_distance - params.metrics.contact_tolerance)
+        in_pair_collision = pair & (pair_distance < params.metrics.collision_distance
+                                    - params.metrics.contact_tolerance)
         robot_collided = jnp.any(in_pair_collision, axis=0) | jnp.any(in_pair_collision, axis=1) | into_obstacle
         speed = jnp.linalg.norm(states.velocity, axis=-1)
         in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)

@@ -6,7 +6,8 @@ traced arrays: a sweep over them never recompiles) and per-run inputs computed b
 Both hold one tree per config section, each field named as its key (``config.cbf.barrier`` is the
 key ``cbf.barrier``, ``params.liveness.thresh`` is ``liveness.thresh``): :mod:`lpjax.sim.from_config`
 builds each section's tree from the schema's declarations (:data:`CONFIG_SECTIONS`,
-:data:`PARAMS_SECTIONS`), so a stage reads its keys by their own names. ``SimConfig.method`` names the controller (:mod:`lpjax.controllers`);
+:data:`PARAMS_SECTIONS`), so a stage reads its keys by their own names. ``SimConfig.method`` names
+the controller (:mod:`lpjax.controllers`);
 a method's own settings are its subtrees in the generic slots ``SimConfig.method_config``,
 ``SimParams.method_params`` and ``RunInputs.method``, which only the method reads (nothing here
 names one).

@@ -359,7 +359,8 @@ def gradient_config(cfg):
         nearest = "direct"  # the pruned fit samples (lpjax.barriers.fit_samples) are a custom_vmap rule
     else:
         nearest = "indexed" if config.sim.nearest == "matmul" else config.sim.nearest
-    return dataclasses.replace(config, record=False, sim=dataclasses.replace(config.sim, early_exit=False, nearest=nearest))
+    return dataclasses.replace(config, record=False,
+                               sim=dataclasses.replace(config.sim, early_exit=False, nearest=nearest))
 
 
 def _inputs(cfg):
@@ -466,7 +467,8 @@ def traced_rollout(positions, scenario, params, config, inputs=None, clearance: 
     def trace(before, after):
         """The step's row of the Trace: the robots' states after it and their weight."""
         if config.relax:
-            weight = relax_lib.presence(after.crossing, after.step.astype(dtype) * params.sim.control_dt, params.sensitivity.fade_time)
+            weight = relax_lib.presence(after.crossing, after.step.astype(dtype) * params.sim.control_dt,
+                                        params.sensitivity.fade_time)
         else:  # 1 while the robot was on its way at the step's start and the run running
             weight = (~before.arrived & (before.metrics.status == metrics_lib.RUNNING)).astype(dtype)
         extra = static_clearance(after.states.position, scenario, config.sim.nearest) if clearance else None

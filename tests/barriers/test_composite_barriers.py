@@ -187,7 +187,8 @@ def test_pruning_bound_is_negligible_where_the_constraint_acts(name):
     queries = rng.uniform([-1.2, -1.2, 0.0], [1.2, 3.0, 0.0], size=(400, 3))
     others = rng.uniform([-1.2, -1.2, 0.0], [1.2, 3.0, 0.0], size=(400, 3))
     f = jax.jit(jax.vmap(lambda q, o: cb.softmin_rows(0, q, jnp.stack([q, o]), jnp.ones(2, bool), scenario,
-                                                      params.cbf.delta, params.sensor.robot_radius, params.cbf.softmin_kappa)))
+                                                      params.cbf.delta, params.sensor.robot_radius,
+                                                      params.cbf.softmin_kappa)))
     rows, bound = f(jnp.asarray(queries), jnp.asarray(others))
     near = np.asarray(rows.value[:, 0]) <= 0.05
     assert near.sum() > 20
@@ -747,7 +748,8 @@ def test_in_plane_constraint_leaves_the_vertical_force_nominal(barrier):
     assert abs(plane[2] - nominal_plane[2]) < 1e-12
     # the in-plane gradient is the derivative of h(x, y, 0) (nearest point held)
     q = jnp.array([0.2, 1.6, 0.0])
-    info = perception.perceive(0, q, positions, jnp.ones(k, bool), scenario, params.cbf.delta, params.sensor.robot_radius).barrier
+    info = perception.perceive(0, q, positions, jnp.ones(k, bool), scenario, params.cbf.delta,
+                               params.sensor.robot_radius).barrier
     flat = barrier_lib.barrier_in_plane(info)
     point = np.asarray(info.nearest_point)
     h = lambda x: float(np.sum((x - point) ** 2) - float(params.cbf.delta) ** 2)  # noqa: E731
@@ -766,7 +768,8 @@ def test_config_keys_reach_the_simulator():
     sim = config_lib.sim_config_from_config(cfg)
     assert sim.cbf.multi_order == "urgency"
     params = config_lib.sim_params_from_config(cfg)
-    assert (sim.cbf.barrier, sim.cbf.multi_count, sim.cbf.neighbor_motion, sim.cbf.softmin_hessian) == ("multi", 3, "velocity", "exact")
+    assert (sim.cbf.barrier, sim.cbf.multi_count, sim.cbf.neighbor_motion, sim.cbf.softmin_hessian) == \
+        ("multi", 3, "velocity", "exact")
     assert float(params.cbf.softmin_kappa) == 250.0
     assert "cbf.softmin_kappa" in schema.DYNAMIC_KEYS and "cbf.barrier" not in schema.DYNAMIC_KEYS
     default = config_lib.sim_config_from_config(compose_config())
@@ -832,8 +835,8 @@ def forest():
                 sc = scenario._replace(goals=goal[None])
                 thrust, moment, _ = robot_command(0, state, state.position[None], jnp.ones((1,), bool), 1.0, 0.0,
                                                   state.position, sc, params, config)
-                final, sub = advance(state, thrust, moment, params.plant, config.sim.substeps, config.fidelity.planar_clamp,
-                                     record_substeps=True)
+                final, sub = advance(state, thrust, moment, params.plant, config.sim.substeps,
+                                     config.fidelity.planar_clamp, record_substeps=True)
                 h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(sub.position)
                 own = jax.vmap(lambda q: own_barrier(barrier, q))(sub.position)
                 return final, (h, own)
@@ -846,8 +849,8 @@ def forest():
         """The barrier the constraint keeps (the soft-min's own value; else the nearest point's)."""
         if barrier != "softmin":
             return barrier_value(q, scenario.static_cloud, params.cbf.delta)
-        rows, _ = cb.softmin_rows(0, q, q[None], jnp.ones((1,), bool), scenario, params.cbf.delta, params.sensor.robot_radius,
-                                  params.cbf.softmin_kappa)
+        rows, _ = cb.softmin_rows(0, q, q[None], jnp.ones((1,), bool), scenario, params.cbf.delta,
+                                  params.sensor.robot_radius, params.cbf.softmin_kappa)
         return rows.value[0]
 
     centers = np.asarray(cfg.scenario.obstacles.centers, float)

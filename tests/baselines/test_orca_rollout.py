@@ -43,7 +43,8 @@ def test_robot_command_flies_the_orca_velocity_with_the_nominal_velocity_law():
                                          state.position, scenario, params, sim, command)
     force = orca.velocity_tracking_force(command, state.velocity, params.nominal_gains, params.plant.mass,
                                          params.plant.gravity)
-    expected = force_tracking(state, force, params.tracking_gains, params.plant.inertia, sim.fidelity.normalize_desired_y)
+    expected = force_tracking(state, force, params.tracking_gains, params.plant.inertia,
+                              sim.fidelity.normalize_desired_y)
     np.testing.assert_allclose(thrust, expected[0], rtol=1e-12)
     np.testing.assert_allclose(moment, expected[1], rtol=1e-12, atol=1e-15)
     assert not bool(diag.constraint_active)

@@ -2,6 +2,7 @@
 flags (lpjax.config) load without it, and ``python -m lpjax.sweep --help`` prints every key without
 starting it. Each check runs in a fresh interpreter (this test process has JAX loaded already)."""
 
+import dataclasses
 import os
 import subprocess
 import sys
@@ -75,9 +76,10 @@ def test_choices_are_declared_once():
                           ("sim.nearest", choices.NEAREST_SEARCHES), ("sim.dtype", choices.DTYPES),
                           ("controller.method", choices.METHODS)):
         assert schema.KEYS[key].meta["choices"] is declared, key
-    # SimConfig's own check of a directly built config reads the same tuples
-    for name, (key, allowed) in types.CHOICE_FIELDS.items():
-        assert key in schema.KEYS, key
-        declared = schema.KEYS[key].meta["choices"]
-        if declared is not None:
-            assert set(declared) <= set(allowed), key
+    # SimConfig's own check of a directly built config reads the same declarations: each section field
+    # is a schema key, and a value beyond the schema's choices only where the code adds one (indexed)
+    for section, cls in types.CONFIG_SECTIONS.items():
+        for field in dataclasses.fields(cls):
+            assert f"{section}.{field.name}" in schema.KEYS, f"{section}.{field.name}"
+    for key, allowed in types.EXTRA_CHOICES.items():
+        assert set(schema.KEYS[key].meta["choices"]) <= set(allowed), key

@@ -19,6 +19,7 @@ from omegaconf import OmegaConf
 from helpers import compose_config
 from lpjax.config import schema
 from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
+from lpjax.sim.types import PARAMS_SECTIONS
 from lpjax.sweep.executor import GridPoint, plan_groups
 
 #: key -> (the overrides it needs to be valid or to matter, the other value, as on the command line).
@@ -176,6 +177,9 @@ def test_a_dynamic_key_moves_only_traced_leaves(key):
     else:
         assert param_paths, f"{' '.join(overrides)}: no SimParams leaf changed"
         assert not initial, overrides
+    section, _, name = key.partition(".")
+    if name in getattr(PARAMS_SECTIONS.get(section), "_fields", ()):  # a leaf of the key's own name: it moves
+        assert key in param_paths, f"{' '.join(overrides)}: its own leaf params.{key} did not move ({param_paths})"
 
 
 @pytest.mark.parametrize("key", STATIC)
@@ -209,4 +213,4 @@ def test_the_checks_can_fail():
     config_changed, _, _, _, _ = changed("sim.steps")
     assert config_changed
     _, _, param_paths, _, _ = changed("cbf.delta")
-    assert param_paths == {"delta"}
+    assert param_paths == {"cbf.delta"}

@@ -28,7 +28,8 @@ def test_single_robot_reaches_goal_with_h_nonnegative_at_every_substep():
         thrust, moment, diag = robot_command(
             0, state, states.position, present, 1.0, 0.0, state.position, scenario, params, sim
         )
-        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp, record_substeps=True)
+        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp,
+                                  record_substeps=True)
         h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(substeps.position)
         return jax.tree.map(lambda x: x[None], final), h
 

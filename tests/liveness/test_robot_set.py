@@ -486,7 +486,8 @@ def test_livepoint_set_step_derivatives_match_difference_quotients():
     @jax.jit
     def outcome(velocity, zeta):
         states = QuadState(position, velocity, jnp.broadcast_to(jnp.eye(3), (3, 3, 3)), jnp.zeros((3, 3)))
-        decision = livepoint.set_liveness_decision(states, jnp.ones(3, bool), replaced(params, {"liveness.zeta": zeta}), sim)
+        zeta_params = replaced(params, {"liveness.zeta": zeta})
+        decision = livepoint.set_liveness_decision(states, jnp.ones(3, bool), zeta_params, sim)
         return weights @ decision.speed_factor
 
     grad_v, grad_zeta = jax.jit(jax.grad(outcome, argnums=(0, 1)))(velocity, jnp.asarray(2.0))

@@ -212,7 +212,10 @@ def test_presets_set_every_flag_and_the_readme_table_documents_each():
     # composed, the reference preset reaches the simulator's static and dynamic settings
     cfg = compose_config("fidelity=reference")
     sim, params = config_lib.sim_config_from_config(cfg), config_lib.sim_params_from_config(cfg)
-    assert (sim.fidelity.reference_trajectory, sim.fidelity.perturbation, sim.fidelity.yielding_robot) == ("rebuilt_cosine", "velocity_state", "lower_index")
-    assert sim.fidelity.stale_neighbors and not sim.fidelity.stop_at_collision and not sim.fidelity.normalize_desired_y and sim.fidelity.derivatives == "quadratic_fit"
+    fidelity = sim.fidelity
+    assert (fidelity.reference_trajectory, fidelity.perturbation, fidelity.yielding_robot) == \
+        ("rebuilt_cosine", "velocity_state", "lower_index")
+    assert fidelity.stale_neighbors and not fidelity.stop_at_collision and not fidelity.normalize_desired_y
+    assert fidelity.derivatives == "quadratic_fit"
     assert float(params.plant.acceleration_divisor) == 1.0
     np.testing.assert_allclose(float(params.liveness.thresh), 0.3)

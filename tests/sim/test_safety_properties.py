@@ -41,7 +41,8 @@ def forest():
         sc = scenario._replace(goals=goal[None])
         thrust, moment, _ = robot_command(0, state, state.position[None], jnp.ones((1,), bool), 1.0, 0.0,
                                           state.position, sc, params, sim)
-        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp, record_substeps=True)
+        final, substeps = advance(state, thrust, moment, params.plant, sim.sim.substeps, sim.fidelity.planar_clamp,
+                                  record_substeps=True)
         h = jax.vmap(lambda q: barrier_value(q, scenario.static_cloud, params.cbf.delta))(substeps.position)
         return final, h
 
