@@ -5,7 +5,7 @@ op names, shows each scope):
 
 1. **plan** (:func:`plan`): the controller's joint stage, once, from the step-start states of all
    robots, with its run-level carry (``RolloutCarry.joint``);
-2. **order** (:func:`order`): every robot's turn, in the configured order (``SimConfig.order``:
+2. **order** (:func:`order`): every robot's turn, in the configured order (``SimConfig.sim.order``:
    ``"sequential"``, the paper's, a ``fori_loop`` in which robot i sees the robots before it at their
    new states; ``"simultaneous"``, a ``vmap`` in which all see the step-start states), each turn
    (:func:`robot_turn`) being
