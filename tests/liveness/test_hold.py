@@ -251,7 +251,7 @@ def test_config_checks():
         compose_config("liveness.hold=passed", "liveness.release_distance=0")
     sim, params = setup("passed", "liveness.release_distance=1.5")
     assert sim.liveness.hold == "passed" and float(params.liveness.release_distance) == 1.5
-    assert float(setup("none")[1].liveness_release_threshold) == pytest.approx(math.pi / 4)
+    assert float(setup("none")[1].liveness.release_thresh) == pytest.approx(math.pi / 4)
     from lpjax.config.schema import DYNAMIC_KEYS
 
     assert {"liveness.release_thresh", "liveness.release_distance"} <= DYNAMIC_KEYS

@@ -503,7 +503,7 @@ def test_livepoint_set_step_derivatives_match_difference_quotients():
 def test_config_checks():
     sim = config_lib.sim_config_from_config(compose_config("liveness.rule=set"))
     assert sim.liveness.rule == "set"
-    assert config_lib.sim_config_from_config(compose_config()).liveness_rule == "pairwise"
+    assert config_lib.sim_config_from_config(compose_config()).liveness.rule == "pairwise"
     for overrides, text in [
         (["liveness.rule=sets"], "did you mean set"),
         (["liveness.rule=set", "liveness.hold=angle"], "liveness.rule='set': must be pairwise with liveness.hold=angle"),

@@ -109,7 +109,7 @@ def test_tangents_follow_the_config_map():
     assert np.all(np.isfinite(np.concatenate([np.ravel(x) for x in jax.tree.leaves(params)])))  # inf leaves stay 0
     fixed = sensitivity._compose([sensitivity._full_overrides(["sim.dtype=float64", "liveness.thresh=0.3"], 1,
                                                               None)])[0]
-    assert sensitivity.tangents(fixed.raw, ("liveness.zeta",), np.float64)[0].liveness_threshold[0] == 0.0
+    assert sensitivity.tangents(fixed.raw, ("liveness.zeta",), np.float64)[0].liveness.thresh[0] == 0.0
     assert settings.distance_temperature.tolist() == [0.0] * 4
 
 
