@@ -35,6 +35,7 @@ DeprecationWarning (:data:`MOVED`).
 import importlib
 import importlib.abc
 import importlib.util
+import pkgutil
 import sys
 import warnings
 from typing import TYPE_CHECKING
@@ -108,6 +109,29 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
 if not any(isinstance(finder, _MovedModuleFinder) for finder in sys.meta_path):
     sys.meta_path.append(_MovedModuleFinder())
+
+
+def replaced_module_names(package: str, path, modules: tuple[str, ...], warn: bool = False):
+    """The module ``__getattr__`` of a package that replaced a module of the same name: an attribute the
+    package lacks is looked up, on first use, in ``modules`` in order (so ``lpjax.sweep.execute`` still
+    names the function); a submodule's name is left to the import system, so the package stays light.
+    ``warn``: a DeprecationWarning names where the attribute lives now."""
+
+    def __getattr__(name: str):
+        if name.startswith("__") or name in {m.name for m in pkgutil.iter_modules(path)}:
+            raise AttributeError(name)
+        for module in modules:
+            value = getattr(importlib.import_module(module), name, _MISSING)
+            if value is not _MISSING:
+                if warn:
+                    warnings.warn(f"{package}.{name} moved to {module}.{name}", DeprecationWarning, stacklevel=2)
+                return value
+        raise AttributeError(f"module {package!r} has no attribute {name!r}")
+
+    return __getattr__
+
+
+_MISSING = object()
 
 
 def __getattr__(name: str):

@@ -20,30 +20,12 @@ def module_name(path: pathlib.Path) -> str:
 
 def import_graph() -> dict[str, set[str]]:
     """Module -> the lpjax modules it imports anywhere in its source (``from a import b`` counts as
-    ``a.b`` when ``a.b`` is a module, else ``a``)."""
-    modules = {module_name(p): p for p in PACKAGE.rglob("*.py")}
+    ``a.b`` when ``a.b`` is a module, else ``a``; see :func:`imports_of`)."""
     graph = {}
-    for name, path in modules.items():
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        edges = set()
-        for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.Import):
-                targets = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:
-                    anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    base = ".".join(anchor + ([base] if base else []))
-                targets = [f"{base}.{alias.name}" if f"{base}.{alias.name}" in modules else base
-                           for alias in node.names]
-            else:
-                continue
-            for target in targets:
-                while target and target not in modules:  # a name inside a module: the module
-                    target = target.rpartition(".")[0]
-                if target and target != name:
-                    edges.add(target)
-        graph[name] = edges
+    for name, _, target, _, _ in all_imports():
+        edges = graph.setdefault(name, set())
+        if target.startswith("lpjax") and target != name:
+            edges.add(target)
     return graph
 
 
