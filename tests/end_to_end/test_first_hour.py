@@ -17,8 +17,9 @@ import yaml
 import lpjax
 from lpjax.engine import batching
 from lpjax.config import cli
-from lpjax.sweep import report
 from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
+from lpjax.sweep import report
+from lpjax.sweep.executor import report as sweep_report  # the package's attribute 'report' is the module
 from lpjax.liveness.pairwise import threshold_from_zeta
 from lpjax.sweep.results import summarize
 from lpjax.config.schema import KEYS
@@ -204,7 +205,7 @@ def test_one_vocabulary_robots_by_index_rates_in_percent(doorway):
 
 
 def test_report_explains_itself_within_100_columns(doorway):
-    text = sweep.report(doorway)
+    text = sweep_report(doorway)
     lines = text.splitlines()
     assert max(len(line) for line in lines) <= report.WIDTH
     assert "2 runs, run 0 nominal + run 1 perturbed (mc.runs=1)" in " ".join(text.split())
