@@ -773,7 +773,7 @@ def test_config_keys_reach_the_simulator():
     assert float(params.cbf.softmin_kappa) == 250.0
     assert "cbf.softmin_kappa" in schema.DYNAMIC_KEYS and "cbf.barrier" not in schema.DYNAMIC_KEYS
     default = config_lib.sim_config_from_config(compose_config())
-    assert (default.barrier, default.neighbor_motion, default.softmin_hessian) == ("nearest", "none", "obstacle")
+    assert (default.cbf.barrier, default.cbf.neighbor_motion, default.cbf.softmin_hessian) == ("nearest", "none", "obstacle")
 
 
 @pytest.mark.parametrize("override, message", [

@@ -26,7 +26,9 @@ F64 = jnp.float64
 
 
 def _params(noise=0.0, dropout=0.0, range_=math.inf, dtype=F64):
-    return sensors.SensorParams(jnp.asarray(noise, dtype), jnp.asarray(dropout, dtype), jnp.asarray(range_, dtype))
+    # the ray sensor's own parameters (robot_radius is perception's, passed to sense() apart)
+    return sensors.SensorParams(robot_radius=jnp.asarray(0.1, dtype), range=jnp.asarray(range_, dtype),
+                                noise=jnp.asarray(noise, dtype), dropout=jnp.asarray(dropout, dtype))
 
 
 def _sense(config, origin, positions, static_centers, static_radii, params=None, key=0, velocity=(0.0, 0.0, 0.0),
