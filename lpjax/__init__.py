@@ -117,8 +117,12 @@ def replaced_module_names(package: str, path, modules: tuple[str, ...], warn: bo
     names the function); a submodule's name is left to the import system, so the package stays light.
     ``warn``: a DeprecationWarning names where the attribute lives now."""
 
+    submodules: set[str] = set()  # the package's own submodules, read from its folder at the first lookup
+
     def __getattr__(name: str):
-        if name.startswith("__") or name in {m.name for m in pkgutil.iter_modules(path)}:
+        if not submodules:
+            submodules.update(m.name for m in pkgutil.iter_modules(path))
+        if name.startswith("__") or name in submodules:
             raise AttributeError(name)
         for module in modules:
             value = getattr(importlib.import_module(module), name, _MISSING)

@@ -47,6 +47,16 @@ class BarrierInfo(NamedTuple):
     clearance: Array
 
 
+def check_barrier_derivatives(barrier: str, derivatives: str) -> None:
+    """The composite barriers' rows are analytic: a ``cbf.barrier`` other than ``nearest`` needs
+    ``fidelity.derivatives=analytic`` (the quadratic fit is the nearest-point barrier's). Raises ValueError;
+    the one check behind :class:`lpjax.sim.types.SimConfig` and :class:`lpjax.sensing.perception.PerceptionSettings`
+    (the command line's one-line message is the schema's rule)."""
+    if barrier != "nearest" and derivatives != "analytic":
+        raise ValueError(f"cbf.barrier={barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
+                         "is the nearest-point barrier's)")
+
+
 def sum_of_squares(diff: Array) -> Array:
     """(x^2 + y^2) + z^2 over the last axis (3), in this fixed order whatever XLA fuses it with
     (a reduction's order may depend on the fusion), so every nearest-point search rounds alike."""

@@ -175,9 +175,7 @@ class PerceptionSettings:
     def __post_init__(self):
         if self.barrier not in BARRIERS:
             raise ValueError(f"cbf.barrier: {self.barrier!r} is not one of {BARRIERS}")
-        if self.barrier != "nearest" and self.derivatives != "analytic":
-            raise ValueError(f"cbf.barrier={self.barrier}: needs fidelity.derivatives=analytic (the quadratic fit "
-                             "is the nearest-point barrier's)")
+        barrier_lib.check_barrier_derivatives(self.barrier, self.derivatives)
 
     @property
     def candidates(self) -> int:

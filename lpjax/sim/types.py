@@ -25,6 +25,7 @@ from lpjax.config import choices, schema
 from lpjax.config.choices import (  # noqa: F401 (re-exported: the choices of sim.order and fidelity.*)
     DERIVATIVES, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, YIELDING_ROBOTS,
 )
+from lpjax.barriers.point_cloud import check_barrier_derivatives
 from lpjax.dynamics.nominal import NominalGains
 from lpjax.dynamics.plant import PlantParams
 from lpjax.sensing.sensors import SensorConfig, SensorParams
@@ -161,9 +162,7 @@ class SimConfig:
                                        ("sensitivity.relax", self.relax, False)):
                 if value != needed:
                     raise ValueError(f"liveness.rule=set: needs {key}={needed} (got {value!r})")
-        if self.cbf.barrier != "nearest" and self.fidelity.derivatives != "analytic":
-            raise ValueError(f"cbf.barrier={self.cbf.barrier}: needs fidelity.derivatives=analytic (the quadratic "
-                             "fit is the nearest-point barrier's)")
+        check_barrier_derivatives(self.cbf.barrier, self.fidelity.derivatives)
         try:  # the whole SimConfig is a static argument: the method's subtree must hash like the rest
             hash(self.method_config)
         except TypeError:

@@ -92,7 +92,6 @@ def run_command(prog: str, doc: str, argv: list[str] | None, body, own_help: boo
 
 
 def _sweep(argv: list[str]) -> int:
-
     args = cli.parse(argv)
     if args.help:
         print(cli.help_text(__doc__))
@@ -123,7 +122,6 @@ def _sweep(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     return run_command("lpjax.sweep", __doc__, argv, _sweep, own_help=True)
-
 
 
 if __name__ == "__main__":
