@@ -38,6 +38,6 @@ def robot_command(robot, state, view_positions, present, speed_factor, reference
         data = livepoint.no_liveness(k, dtype)._replace(speed_factor=jnp.full((k,), speed_factor, dtype))
     view = RobotView(jnp.asarray(robot), state, view_positions, jnp.zeros_like(view_positions), present,
                      jnp.asarray(reference_time, dtype), stale_start)
-    thrust, moment, diagnostics, _ = rollout.robot_command(view, Plan(data, jnp.asarray(False)), (), scenario, params,
-                                                           config)
-    return thrust, moment, diagnostics
+    plant_input, diagnostics, _ = rollout.robot_command(view, Plan(data, jnp.asarray(False)), (), scenario, params,
+                                                        config)
+    return plant_input.thrust, plant_input.moment, diagnostics

@@ -353,7 +353,8 @@ def cover_delta(delta: Array, radius: Array, cover_cos: Array) -> Array:
 
 
 def multi_rows(robot: Array, query: Array, positions: Array, present: Array, scenario, delta: Array,
-               robot_radius: Array, count: int, hessian: str = "plane", sampling_margin: str = "none") -> BarrierRows:
+               robot_radius: Array, count: int, hessian: str = "plane", sampling_margin: str = "none",
+               surface: str = "samples", robot_rows: int = 0) -> BarrierRows:
     """One nearest-point barrier row per obstacle for the ``count`` nearest distinct obstacles
     (static): each other robot's sphere and each static sphere; a static cloud without stored
     sphere centres counts as one obstacle. Row r: h_r = |q - p_r|^2 - delta^2 with p_r the obstacle's
@@ -367,25 +368,70 @@ def multi_rows(robot: Array, query: Array, positions: Array, present: Array, sce
     ``sampling_margin`` (static, ``cbf.sampling_margin``): ``"none"`` (delta on the samples) or
     ``"cover"``: each sphere's row keeps :func:`cover_delta` from its samples, so that h >= 0 keeps
     delta from the sphere between its samples too (the strict contact test measures the sphere); a
-    static cloud without sphere centres keeps delta."""
+    static cloud without sphere centres keeps delta.
+
+    ``surface`` (static): ``"samples"`` (``cbf.barrier=multi``: the nearest stored point of each sphere)
+    or ``"body"`` (``cbf.barrier=body``): each sphere's row is on the known body itself,
+    h_r = |q - c_r|^2 - (r_r + delta)^2, gradient 2 (q - c_r), Hessian 2 I (exact; ``hessian`` and
+    ``sampling_margin`` are the samples' choices), rows in increasing clearance |q - c_r| - r_r.
+
+    Why the body: on the samples, once a body is breached (|q - c| < r) the nearest sample lies on the
+    near side, so grad h = 2 (q - p*) points towards the centre, where h climbs back to 0 -- the
+    constraint pulls a breached pair together -- and h is bounded below by -delta^2, so the deepest
+    overlap reads no worse than touching. On the body, grad h = 2 (q - c) points away from the centre
+    at every distance and h = d^2 - (r + delta)^2 falls monotonically with the overlap.
+
+    ``robot_rows`` (static, ``cbf.robot_rows``): 0 -- the robots and the static obstacles share the
+    ``count`` rows; R > 0 -- the ``count`` rows are the static obstacles' and R more rows follow, one for
+    each of the R other robots of least clearance (``count`` + R rows in all). Why: in a corridor the
+    nearest few spheres are all wall, so a robot approaching head-on enters shared rows only once it is
+    among the nearest -- too late to brake (hallway_swap: 32 of 32 runs in contact with shared rows). With
+    R at least the number of robots within reach, each robot of a pair has the other's row, which the
+    reciprocal split (``cbf.neighbor_motion=reciprocal``) needs."""
     if sampling_margin not in barrier_lib.SAMPLING_MARGINS:
         raise ValueError(f"cbf.sampling_margin: {sampling_margin!r} is not one of {barrier_lib.SAMPLING_MARGINS}")
     k = positions.shape[0]
+    spheres, loose = perceived_spheres(robot, positions, present, scenario, robot_radius)
+    if robot_rows == 0:
+        return _obstacle_rows(query, spheres, loose, scenario, k, delta, count, hessian, sampling_margin, surface)
+    static = _obstacle_rows(query, spheres._replace(valid=spheres.valid & (spheres.owner == k)), loose, scenario, k,
+                            delta, count, hessian, sampling_margin, surface)
+    robots = _obstacle_rows(query, spheres._replace(valid=spheres.valid & (spheres.owner < k)), None, scenario, k,
+                            delta, robot_rows, hessian, sampling_margin, surface)
+    return concatenate_rows(static, robots)
+
+
+def concatenate_rows(first: BarrierRows, second: BarrierRows) -> BarrierRows:
+    """The rows of ``first`` then ``second`` (one soft-min sharpness: rows of single points have 0)."""
+    return jax.tree.map(lambda a, b: a if a.ndim == 0 else jnp.concatenate([a, b]), first, second)
+
+
+def slice_rows(rows: BarrierRows, start: int, stop: int) -> BarrierRows:
+    """Rows ``start:stop`` of ``rows`` (static bounds)."""
+    return jax.tree.map(lambda x: x if x.ndim == 0 else x[start:stop], rows)
+
+
+def _obstacle_rows(query: Array, spheres: Spheres, loose: PointCloud | None, scenario, k: int, delta: Array,
+                   count: int, hessian: str, sampling_margin: str, surface: str) -> BarrierRows:
+    """:func:`multi_rows`' ``count`` rows over ``spheres`` (the valid ones) and the ``loose`` static points."""
     dtype = query.dtype
     unit = scenario.robot_sphere_unit
-    spheres, loose = perceived_spheres(robot, positions, present, scenario, robot_radius)
     chosen, _, _ = select_spheres(query, spheres, count + MULTI_EXTRA_SPHERES)
-    d2, _ = sphere_squared_distances(query, chosen, unit)
-    slot = jnp.argmin(d2, axis=1)  # (S,)
-    point = chosen.center + chosen.radius[:, None] * unit[slot]
-    if scenario.static_sphere_centers is not None:  # a static sphere's stored point, fl(c + r u), as the cloud has it
-        stored = scenario.static_cloud.points[jnp.maximum(chosen.static_index, 0) * unit.shape[0] + slot]
-        point = jnp.where((chosen.static_index >= 0)[:, None], stored, point)
     valid = chosen.valid
     owner = chosen.owner
     row_delta = jnp.broadcast_to(jnp.asarray(delta, dtype), valid.shape)
-    if sampling_margin == "cover":
-        row_delta = cover_delta(row_delta, chosen.radius, scenario.robot_sphere_cover_cos)
+    if surface == "body":  # the sphere itself: its centre, kept r + delta away
+        point = chosen.center
+        row_delta = row_delta + chosen.radius
+    else:
+        d2, _ = sphere_squared_distances(query, chosen, unit)
+        slot = jnp.argmin(d2, axis=1)  # (S,)
+        point = chosen.center + chosen.radius[:, None] * unit[slot]
+        if scenario.static_sphere_centers is not None:  # a static sphere's stored point, fl(c + r u), as the cloud has it
+            stored = scenario.static_cloud.points[jnp.maximum(chosen.static_index, 0) * unit.shape[0] + slot]
+            point = jnp.where((chosen.static_index >= 0)[:, None], stored, point)
+        if sampling_margin == "cover":
+            row_delta = cover_delta(row_delta, chosen.radius, scenario.robot_sphere_cover_cos)
     if loose is not None:
         loose_d2 = barrier_lib.squared_distances(query, loose)
         index = jnp.argmin(loose_d2)
@@ -396,7 +442,9 @@ def multi_rows(robot: Array, query: Array, positions: Array, present: Array, sce
     exact = sum_of_squares(query - point)
     exact = jnp.where(valid, exact, EMPTY_CLOUD_SQUARED_DISTANCE)
     total = exact.shape[0]
-    order = jnp.argsort(exact)[:min(count, total)]
+    # the samples' rows by distance to the nearest point; the bodies' by clearance (radii differ)
+    rank = exact if surface != "body" else jnp.sqrt(exact) - (row_delta - delta)
+    order = jnp.argsort(rank)[:min(count, total)]
     point, exact, valid, owner, row_delta = point[order], exact[order], valid[order], owner[order], row_delta[order]
     if total < count:  # pad: fewer obstacles than rows
         pad = count - total
@@ -405,5 +453,7 @@ def multi_rows(robot: Array, query: Array, positions: Array, present: Array, sce
         exact = jnp.concatenate([exact, jnp.full((pad,), EMPTY_CLOUD_SQUARED_DISTANCE, dtype)])
         valid = jnp.concatenate([valid, jnp.zeros((pad,), bool)])
         owner = jnp.concatenate([owner, jnp.full((pad,), k, jnp.int32)])
-    info = jax.vmap(lambda p, d, s: barrier_lib.barrier_from_nearest(query, p, d, s, hessian))(point, exact, row_delta)
+    row_hessian = "point" if surface == "body" else hessian  # |q - c|^2 has the Hessian 2 I
+    info = jax.vmap(lambda p, d, s: barrier_lib.barrier_from_nearest(query, p, d, s, row_hessian))(point, exact,
+                                                                                                   row_delta)
     return barrier_lib.rows_from_barriers(info, owner, k + 1, valid)

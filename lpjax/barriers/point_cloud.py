@@ -25,7 +25,8 @@ import numpy as np
 from jax import Array
 
 from lpjax.config.choices import (  # noqa: F401 (the choices of fidelity.hessian and cbf.*, declared there)
-    BARRIERS, HESSIANS, MULTI_COUNTS, MULTI_ORDERS, NEIGHBOR_MOTIONS, SAMPLING_MARGINS, SOFTMIN_CURVATURES,
+    BARRIERS, HESSIANS, MULTI_COUNTS, MULTI_ORDERS, NEIGHBOR_MOTIONS, ROW_BARRIERS, SAMPLING_MARGINS,
+    SOFTMIN_CURVATURES,
 )
 from lpjax.sensing.cloud import PointCloud
 

@@ -32,6 +32,13 @@ NEAREST_SEARCHES = ("direct", "matmul")
 #: a value of the key).
 SEARCHES = NEAREST_SEARCHES + ("indexed",)
 
+# --- plant.* -------------------------------------------------------------------------------------
+
+#: ``plant.model``: the quadrotor rigid body, its force tracked through the attitude loop (the paper's),
+#: or a point mass whose acceleration is the commanded force over the mass (the double integrator the
+#: force-level CBF assumes: the tracking loop removed; lpjax.dynamics.plant.point_mass_advance).
+PLANTS = ("quadrotor", "point_mass")
+
 # --- fidelity.* (where the paper and its released code differ) ------------------------------------
 
 #: ``fidelity.reference_trajectory``: the goal-velocity reference, or the released code's cosine
@@ -52,8 +59,11 @@ YIELDING_ROBOTS = ("slower", "lower_index")
 # --- cbf.* ---------------------------------------------------------------------------------------
 
 #: ``cbf.barrier``: the nearest point's (the paper's), the composite soft-min over the cloud, one row per
-#: nearest obstacle (lpjax.barriers.composite).
-BARRIERS = ("nearest", "softmin", "multi")
+#: nearest obstacle on its samples (multi), or one row per nearest obstacle on the known body itself,
+#: h = |q - c|^2 - (r + delta)^2 (body; lpjax.barriers.composite.multi_rows).
+BARRIERS = ("nearest", "softmin", "multi", "body")
+#: The barriers with one row per obstacle (multi_count, multi_order, neighbor motion per owner).
+ROW_BARRIERS = ("multi", "body")
 #: ``cbf.neighbor_motion``: the other robots' points fixed over the step (the paper's), moving at their
 #: velocity, or moving at their velocity with each robot of a pair taking half of the pair's condition
 #: (reciprocal; lpjax.barriers.point_cloud.force_cbf_rows), or fixed but with delta grown by how far the
@@ -62,8 +72,9 @@ NEIGHBOR_MOTIONS = ("none", "velocity", "reciprocal", "margin")
 #: ``cbf.softmin_hessian``: the soft-min row's Hessian -- each obstacle's own soft-min curvature without
 #: the transfer of weight between obstacles (default), or the exact one (lpjax.barriers.composite).
 SOFTMIN_CURVATURES = ("obstacle", "exact")
-#: ``cbf.multi_count``: rows of the multi barrier (the active-set QP enumerates 2^m active sets).
-MULTI_COUNTS = (2, 3, 4)
+#: ``cbf.multi_count``: rows of the multi and body barriers (the active-set QP enumerates the subsets of at
+#: most 3 rows: 15 at m = 4, 93 at m = 8).
+MULTI_COUNTS = (2, 3, 4, 5, 6, 7, 8)
 #: ``cbf.multi_order``: which obstacles get multi's m rows -- the m nearest (distance), or the m whose
 #: first-order condition h' + (alpha1 / 2) h is smallest among the nearest m + 2 candidates (urgency: an
 #: obstacle approached fast enters the constraint before it is among the nearest).

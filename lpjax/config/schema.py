@@ -31,8 +31,8 @@ from omegaconf import MISSING, OmegaConf
 # modules and the families' numpy geometry
 from lpjax.config.choices import (
     BARRIERS, DERIVATIVES, DTYPES, HESSIANS, HOLDS, METHODS, MULTI_COUNTS, MULTI_ORDERS, NEAREST_SEARCHES,
-    NEIGHBOR_MOTIONS, ORDERS, PERTURBATIONS, REFERENCE_TRAJECTORIES, RULES, SAMPLING_MARGINS, SENSORS,
-    SOFTMIN_CURVATURES, YIELDING_ROBOTS,
+    NEIGHBOR_MOTIONS, ORDERS, PERTURBATIONS, PLANTS, REFERENCE_TRAJECTORIES, ROW_BARRIERS, RULES, SAMPLING_MARGINS,
+    SENSORS, SOFTMIN_CURVATURES, YIELDING_ROBOTS,
 )
 from lpjax.config.derived import threshold_from_zeta
 from lpjax.scenarios.families import FAMILIES, LayoutError, layout, layout_part
@@ -313,6 +313,9 @@ class Sim:
 
 @dataclass
 class Plant:
+    model: str = key("quadrotor", choices=PLANTS,
+                     doc="quadrotor (the force tracked through the attitude loop) | point_mass (acceleration = "
+                         "commanded force / mass - g: the double integrator the CBF assumes; static)")
     mass: float = key(0.92, gt=0, dynamic=True, doc="[kg]")
     inertia: Any = key(0.0023, check=_inertia, dynamic=True, doc="[kg m^2] a number (times I3) or a 3x3 matrix")
     gravity: float = key(9.81, ge=0, dynamic=True, doc="[m/s^2]")
@@ -349,7 +352,8 @@ class Cbf:
                        doc="what the CBF constraint is built from (lpjax.barriers.composite; static): nearest: "
                            "the nearest point (the paper's); softmin: h = -(1/kappa) log sum_j exp(-kappa h_j) over "
                            "the cloud, one constraint; multi: one row per nearest distinct obstacle (each robot, each "
-                           "static sphere), an exact active-set QP")
+                           "static sphere) on its sampled points, an exact active-set QP; body: the same rows on the "
+                           "known spheres themselves, h = |q - c|^2 - (r + delta)^2 (the exact sensor only)")
     softmin_kappa: float = key(500.0, gt=0, dynamic=True,
                                doc="[1/m^2] cbf.barrier=softmin's sharpness: h is within log(N)/kappa below the "
                                    "nearest-point h (500: the doorway's gap centre keeps about 2/3 of its h)")
@@ -358,9 +362,13 @@ class Cbf:
                                    "curvature, without the transfer of weight between obstacles (~kappa where their "
                                    "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
-                           doc="rows of cbf.barrier=multi: the m nearest obstacles (static)")
+                           doc="rows of cbf.barrier=multi or body: the m nearest obstacles (static)")
+    robot_rows: int = key(0, ge=0, le=max(MULTI_COUNTS),
+                          doc="cbf.barrier=multi or body (static): 0: the other robots share the multi_count rows "
+                              "with the static obstacles; R > 0: multi_count rows for the static obstacles and R "
+                              "more, one per other robot of least clearance (the exact sensor only)")
     multi_order: str = key("distance", choices=MULTI_ORDERS,
-                           doc="which obstacles get cbf.barrier=multi's rows (static): distance: the m nearest; "
+                           doc="which obstacles get cbf.barrier=multi's or body's rows (static): distance: the m nearest; "
                                "urgency: the m of smallest h' + (alpha1/2) h among the m + 2 nearest (an obstacle "
                                "approached fast enters before it is among the nearest)")
     in_plane: bool = key(False, doc="with fidelity.planar_clamp (static): true: the constraint uses the derivatives "
@@ -832,10 +840,12 @@ def check_rules(data: dict) -> None:
         raise ConfigError(error_line("cbf.neighbor_motion", cbf["neighbor_motion"], "none or velocity with "
                                      "cbf.barrier=softmin (a soft-min row mixes owners; reciprocal and margin act on "
                                      "one robot's row)"))
-    for name, default in (("multi_order", "distance"), ("sampling_margin", "none")):
-        if cbf[name] != default and cbf["barrier"] != "multi":
+    for name, default, allowed in (("multi_order", "distance", ROW_BARRIERS), ("sampling_margin", "none", ("multi",)),
+                                   ("robot_rows", 0, ROW_BARRIERS)):
+        if cbf[name] != default and cbf["barrier"] not in allowed:
             raise ConfigError(error_line(f"cbf.{name}", cbf[name],
-                                         f"{default} with cbf.barrier={cbf['barrier']} (a choice of cbf.barrier=multi's rows)"))
+                                         f"{default} with cbf.barrier={cbf['barrier']} (a choice of the rows of "
+                                         f"cbf.barrier={' or '.join(allowed)})"))
     liveness = data["liveness"]
     without = f"controller.method={method}" if not has_step else "controller.liveness=false"
     if liveness["hold"] != "none" and not step_on:
@@ -939,6 +949,13 @@ def _check_sensor(data, controller) -> None:
             raise ConfigError(error_line("sensor.model", model, f"exact with controller.method={method} (it plans "
                                          "from the true obstacles, not a point cloud; a ray sensor feeds the "
                                          f"point-cloud CBF controllers: {readers})"))
+        if data["cbf"]["robot_rows"]:
+            raise ConfigError(error_line("cbf.robot_rows", data["cbf"]["robot_rows"], f"0 with sensor.model={model} "
+                                         "(the robots' own rows are the exact sensor's)"))
+        if data["cbf"]["barrier"] == "body":
+            raise ConfigError(error_line("cbf.barrier", "body", f"nearest, softmin or multi with sensor.model={model} "
+                                         "(the body barrier needs the spheres' centres, which a ray sensor does not "
+                                         "give)"))
         if data["cbf"]["sampling_margin"] != "none":
             raise ConfigError(error_line("cbf.sampling_margin", data["cbf"]["sampling_margin"],
                                          f"none with sensor.model={model} (cover is the sampled spheres' margin)"))

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax.barriers import point_cloud as barrier_lib
+from lpjax.barriers.composite import MULTI_EXTRA_SPHERES, concatenate_rows, slice_rows
 from lpjax.liveness import hold as liveness_hold
 from lpjax.liveness import robot_set as liveness_set
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
@@ -280,9 +281,12 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
         rows = barrier_lib.neighbor_margin_rows(rows, view.velocities, params.cbf.delta, params.sim.control_dt)
     elif config.cbf.neighbor_motion != "none":  # the robots' velocities, then the static obstacles' (zero)
         owner_velocities = jnp.concatenate([view.velocities, jnp.zeros((1, 3), view.velocities.dtype)])
-    if config.cbf.barrier == "multi" and config.cbf.multi_order == "urgency":  # perception built m + extra candidates
-        rows = barrier_lib.most_urgent_rows(rows, view.state.velocity, owner_velocities, params.cbf.alpha1,
-                                            config.cbf.multi_count)
+    if config.cbf.barrier in barrier_lib.ROW_BARRIERS and config.cbf.multi_order == "urgency":  # perception built m + extra candidates
+        candidates = config.cbf.multi_count + MULTI_EXTRA_SPHERES
+        ranked = barrier_lib.most_urgent_rows(slice_rows(rows, 0, candidates), view.state.velocity, owner_velocities,
+                                              params.cbf.alpha1, config.cbf.multi_count)
+        # the robots' own rows (cbf.robot_rows) follow the ranked ones, all kept
+        rows = concatenate_rows(ranked, slice_rows(rows, candidates, candidates + config.cbf.robot_rows))
     normals, offsets = barrier_lib.force_cbf_rows(rows, view.state.velocity, owner_velocities, plant.mass,
                                                   plant.gravity, params.cbf.alpha0, params.cbf.alpha1,
                                                   reciprocal=config.cbf.neighbor_motion == "reciprocal")

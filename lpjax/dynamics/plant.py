@@ -12,6 +12,12 @@ v' = (f R e3 - m g e3) / acceleration_divisor.
 
 The control is held for one control step (zero-order hold) and integrated with classic RK4
 in ``substeps`` equal sub-steps. All functions act on one robot; batch with ``jax.vmap``.
+
+``plant.model=point_mass`` (:func:`point_mass_advance`) replaces the rigid body by the double
+integrator the force-level CBF assumes: p' = v, v' = (F - m g e3) / acceleration_divisor with the
+commanded force F itself (no thrust direction, no attitude loop); R and omega stay as they are
+(level and still from rest). Under a held F the sub-steps are exact (RK4 integrates a quadratic in
+time without error): p(t) = p0 + v0 t + a t^2 / 2, v(t) = v0 + a t.
 """
 
 from __future__ import annotations
@@ -101,16 +107,31 @@ def state_derivative(state: QuadState, thrust: Array, moment: Array, params: Pla
     )
 
 
+def point_mass_derivative(state: QuadState, force: Array, params: PlantParams) -> QuadState:
+    """Time derivative of a point mass under the world-frame force ``force`` (3,) [N] plus gravity;
+    rotation and angular velocity do not change."""
+    dtype = state.position.dtype
+    e3 = jnp.array([0.0, 0.0, 1.0], dtype)
+    acceleration = (force - params.mass * params.gravity * e3) / params.acceleration_divisor
+    return QuadState(state.velocity, acceleration, jnp.zeros_like(state.rotation),
+                     jnp.zeros_like(state.angular_velocity))
+
+
 def _axpy(scale: Array, delta: QuadState, state: QuadState) -> QuadState:
     return jax.tree.map(lambda d, s: s + scale * d, delta, state)
 
 
 def rk4_step(state: QuadState, thrust: Array, moment: Array, params: PlantParams, dt: Array) -> QuadState:
     """One classic fourth-order Runge-Kutta step of length ``dt`` [s] with inputs held."""
-    k1 = state_derivative(state, thrust, moment, params)
-    k2 = state_derivative(_axpy(dt / 2, k1, state), thrust, moment, params)
-    k3 = state_derivative(_axpy(dt / 2, k2, state), thrust, moment, params)
-    k4 = state_derivative(_axpy(dt, k3, state), thrust, moment, params)
+    return rk4(lambda s: state_derivative(s, thrust, moment, params), state, dt)
+
+
+def rk4(derivative: Callable[[QuadState], QuadState], state: QuadState, dt: Array) -> QuadState:
+    """One classic fourth-order Runge-Kutta step of length ``dt`` [s] of ``derivative`` (state -> its rate)."""
+    k1 = derivative(state)
+    k2 = derivative(_axpy(dt / 2, k1, state))
+    k3 = derivative(_axpy(dt / 2, k2, state))
+    k4 = derivative(_axpy(dt, k3, state))
     return jax.tree.map(
         lambda s, a, b, c, d: s + dt / 6 * (a + 2 * b + 2 * c + d), state, k1, k2, k3, k4
     )
@@ -139,9 +160,31 @@ def advance(
     ``record_substeps`` the pair ``(final_state, states)`` where ``states`` stacks the state
     after every sub-step along a leading axis of length ``substeps``.
     """
+    return _substeps(lambda current: rk4_step(current, thrust, moment, params, params.substep_dt), state, substeps,
+                     planar, record_substeps, after_substep)
+
+
+def point_mass_advance(
+    state: QuadState,
+    force: Array,
+    params: PlantParams,
+    substeps: int,
+    planar: bool = False,
+    record_substeps: bool = False,
+    after_substep: Callable[[QuadState], QuadState] | None = None,
+):
+    """:func:`advance` for the point mass (``plant.model=point_mass``): the commanded ``force`` (3,) [N],
+    world frame, held over the control step (:func:`point_mass_derivative`)."""
+    return _substeps(lambda current: rk4(lambda s: point_mass_derivative(s, force, params), current,
+                                         params.substep_dt), state, substeps, planar, record_substeps, after_substep)
+
+
+def _substeps(one_substep, state: QuadState, substeps: int, planar: bool, record_substeps: bool, after_substep):
+    """``substeps`` applications of ``one_substep`` (state -> state), each followed by the planar clamp
+    and ``after_substep``; the final state, or with ``record_substeps`` (final, stacked states)."""
 
     def substep(current, _):
-        nxt = rk4_step(current, thrust, moment, params, params.substep_dt)
+        nxt = one_substep(current)
         if planar:
             nxt = clamp_to_plane(nxt)
         if after_substep is not None:

@@ -38,7 +38,7 @@ from lpjax.barriers import fit_samples as fit_lib
 from lpjax.sensing import nearest as nearest_lib
 from lpjax.barriers import sensed as sensed_lib
 from lpjax.sensing import sensors as sensors_lib
-from lpjax.barriers.point_cloud import BARRIERS, BarrierInfo, BarrierRows
+from lpjax.barriers.point_cloud import BARRIERS, ROW_BARRIERS, BarrierInfo, BarrierRows
 from lpjax.dynamics.geometry import NO_DISTANCE
 from lpjax.sensing.cloud import PointCloud
 from lpjax.scenarios.scene import Scenario
@@ -159,7 +159,10 @@ class PerceptionSettings:
     :func:`lpjax.barriers.composite.multi_rows`; with ``multi_order="urgency"`` the
     ``multi_count + MULTI_EXTRA_SPHERES`` nearest, for the command to rank by urgency,
     :func:`lpjax.barriers.point_cloud.most_urgent_rows`; ``sampling_margin`` its rows' delta,
-    :func:`lpjax.barriers.composite.cover_delta`); softmin and multi need ``derivatives="analytic"``.
+    :func:`lpjax.barriers.composite.cover_delta`; ``robot_rows`` more rows for the other robots
+    alone) or ``"body"`` (the same rows on the known spheres
+    themselves, ``surface="body"``; the exact sensor only); softmin, multi and body need
+    ``derivatives="analytic"``.
     """
 
     derivatives: str = "analytic"
@@ -168,6 +171,7 @@ class PerceptionSettings:
     barrier: str = "nearest"
     neighbor_motion: str = "none"
     multi_count: int = 2
+    robot_rows: int = 0
     multi_order: str = "distance"
     sampling_margin: str = "none"
     softmin_hessian: str = "obstacle"
@@ -179,7 +183,7 @@ class PerceptionSettings:
 
     @property
     def candidates(self) -> int:
-        """How many rows ``barrier="multi"`` builds: ``multi_count``, and the extra spheres the urgency
+        """How many rows ``barrier="multi"`` (or ``"body"``) builds: ``multi_count``, and the extra spheres the urgency
         ranking chooses among."""
         return self.multi_count + (composite_lib.MULTI_EXTRA_SPHERES if self.multi_order == "urgency" else 0)
 
@@ -251,9 +255,11 @@ def perceive(robot: Array, position: Array, view_positions: Array, present: Arra
     if barrier == "softmin":
         rows, _ = composite_lib.softmin_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
                                              softmin_kappa, "point", curvature=settings.softmin_hessian)
-    elif barrier == "multi":
+    elif barrier in ROW_BARRIERS:  # one row per obstacle, on its samples (multi) or its body (body)
         rows = composite_lib.multi_rows(robot, position, view_positions, present, scenario, delta, robot_radius,
-                                        settings.candidates, settings.hessian, settings.sampling_margin)
+                                        settings.candidates, settings.hessian, settings.sampling_margin,
+                                        surface="body" if barrier == "body" else "samples",
+                                        robot_rows=settings.robot_rows)
     elif want_owner:
         rows = barrier_lib.rows_from_barriers(jax.tree.map(lambda x: x[None], nearest_barrier), owner[None], num_owners)
     else:

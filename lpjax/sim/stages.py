@@ -13,7 +13,7 @@ op names, shows each scope):
    a. **perceive** (:func:`perceive`): the robot's :class:`~lpjax.sensing.perception.Perception`
       through the configured sensor,
    b. **command** (:func:`command`): the controller's force,
-   c. **track** (:func:`track`): the force-tracking thrust and moment,
+   c. **track** (:func:`track`): the force-tracking thrust and moment (the point mass: the force itself),
    d. **integrate** (:func:`integrate`): the plant's RK4 sub-steps (with the controller's sub-step
       filter), a scripted robot then taking its recorded state;
 
@@ -38,7 +38,7 @@ from jax import Array
 from lpjax import controllers
 from lpjax.controllers.base import Command, Plan, RobotView, StepView
 from lpjax.dynamics.geometry import safe_norm
-from lpjax.dynamics.plant import QuadState, advance
+from lpjax.dynamics.plant import QuadState, advance, point_mass_advance
 from lpjax.dynamics.tracking import force_tracking
 from lpjax.scenarios.scene import Scenario
 from lpjax.sensing import perception
@@ -203,6 +203,7 @@ def perception_settings(config: SimConfig) -> perception.PerceptionSettings:
         derivatives=controller.perception_derivatives(config), hessian=config.fidelity.hessian,
         search=config.sim.nearest, barrier=config.cbf.barrier if reads else "nearest",
         neighbor_motion=config.cbf.neighbor_motion if reads else "none", multi_count=config.cbf.multi_count,
+        robot_rows=config.cbf.robot_rows,
         multi_order=config.cbf.multi_order, sampling_margin=config.cbf.sampling_margin,
         softmin_hessian=config.cbf.softmin_hessian)
 
@@ -224,24 +225,42 @@ def command(view: RobotView, seen: perception.Perception, plan: Plan, carry: Any
         return controllers.get(config.method).command(view, seen, plan, carry, scenario, params, config, inputs)
 
 
-def track(state: QuadState, force: Array, params: SimParams, config: SimConfig) -> tuple[Array, Array]:
-    """Stage 2c: thrust () [N] and moment (3,) [N m] that track ``force`` (3,) [N] from ``state``."""
+class PlantInput(NamedTuple):
+    """What the plant takes over one control step: the commanded ``force`` (3,) [N] (world frame), and for
+    the quadrotor the ``thrust`` () [N] and body ``moment`` (3,) [N m] that track it (None for
+    ``plant.model=point_mass``, which takes the force itself)."""
+
+    force: Array
+    thrust: Array | None
+    moment: Array | None
+
+
+def track(state: QuadState, force: Array, params: SimParams, config: SimConfig) -> PlantInput:
+    """Stage 2c: the :class:`PlantInput` that realises ``force`` (3,) [N] from ``state``: the force
+    tracking's thrust and moment, or the force itself for the point mass."""
     with jax.named_scope("track"):
-        return force_tracking(state, force, params.tracking_gains, params.plant.inertia,
-                              config.fidelity.normalize_desired_y)
+        if config.plant.model == "point_mass":
+            return PlantInput(force, None, None)
+        thrust, moment = force_tracking(state, force, params.tracking_gains, params.plant.inertia,
+                                        config.fidelity.normalize_desired_y)
+        return PlantInput(force, thrust, moment)
 
 
-def integrate(view: RobotView, plan: Plan, thrust: Array, moment: Array, step: Array, context: StepContext,
+def integrate(view: RobotView, plan: Plan, plant_input: PlantInput, step: Array, context: StepContext,
               params: SimParams, config: SimConfig) -> QuadState:
-    """Stage 2d: the robot's state after ``config.sim.substeps`` RK4 sub-steps under ``thrust``, ``moment``
-    (with the controller's sub-step filter, where it has one); the replayed robot then goes where its
-    recording went at control step ``step``."""
+    """Stage 2d: the robot's state after ``config.sim.substeps`` RK4 sub-steps under ``plant_input`` (the
+    quadrotor's thrust and moment, or the point mass's force; with the controller's sub-step filter, where
+    it has one); the replayed robot then goes where its recording went at control step ``step``."""
     with jax.named_scope("integrate"):
         controller = controllers.get(config.method)
         after_substep = None if controller.substep_filter is None else controller.substep_filter(
             view, plan, params, config)
-        new_state = advance(view.state, thrust, moment, params.plant, config.sim.substeps, config.fidelity.planar_clamp,
-                            after_substep=after_substep)
+        if config.plant.model == "point_mass":
+            new_state = point_mass_advance(view.state, plant_input.force, params.plant, config.sim.substeps,
+                                           config.fidelity.planar_clamp, after_substep=after_substep)
+        else:
+            new_state = advance(view.state, plant_input.thrust, plant_input.moment, params.plant, config.sim.substeps,
+                                config.fidelity.planar_clamp, after_substep=after_substep)
         if config.replayed_robot >= 0:
             inputs = context.inputs
             step_index = jnp.minimum(step, inputs.replay_position.shape[0] - 1)
@@ -258,17 +277,17 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
     ``view``: what the robot knows (:class:`~lpjax.controllers.base.RobotView`); ``plan``: the
     controller's joint plan of this step; ``carry``: the robot's controller carry; ``sensing``: the
     sensor's delayed positions and random key (:class:`lpjax.sensing.perception.Sensing`; None: the exact
-    sensor, no delay). Returns thrust () [N], moment (3,) [N m], :class:`~lpjax.sim.metrics.RobotDiagnostics`
+    sensor, no delay). Returns the :class:`PlantInput`, :class:`~lpjax.sim.metrics.RobotDiagnostics`
     and the robot's next controller carry.
     """
     seen = perceive(view, sensing, scenario, params, config)
     commanded = command(view, seen, plan, carry, scenario, params, config, inputs)
-    thrust, moment = track(view.state, commanded.force, params, config)
+    plant_input = track(view.state, commanded.force, params, config)
     # the metrics score the true scene's h, whatever the sensor gave the controller
     scored = seen.barrier.value if seen.scored_value is None else seen.scored_value
     diagnostics = RobotDiagnostics(scored, seen.static_clearance, commanded.constraint_active,
                                    commanded.constraint_feasible)
-    return thrust, moment, diagnostics, commanded.carry
+    return plant_input, diagnostics, commanded.carry
 
 
 def robot_turn(robot: Array, loop_states: QuadState, carry: RolloutCarry, plan: Plan, context: StepContext,
@@ -279,10 +298,10 @@ def robot_turn(robot: Array, loop_states: QuadState, carry: RolloutCarry, plan: 
     robot_carry = jax.tree.map(lambda x: x[robot], carry.controller)
     view = robot_view(robot, state, loop_states, carry, context, params, config)
     sensing = robot_sensing(robot, state, carry, scenario, config)
-    thrust, moment, diagnostics, next_carry = robot_command(view, plan, robot_carry, scenario, params, config,
-                                                            context.inputs, sensing)
-    new_state = integrate(view, plan, thrust, moment, carry.step, context, params, config)
-    finite = _finite((new_state, thrust, moment))
+    plant_input, diagnostics, next_carry = robot_command(view, plan, robot_carry, scenario, params, config,
+                                                         context.inputs, sensing)
+    new_state = integrate(view, plan, plant_input, carry.step, context, params, config)
+    finite = _finite((new_state, plant_input))
     moving = context.flown.moving[robot]
     keep = moving & finite
     new_state = jax.tree.map(lambda n, o: jnp.where(keep, n, o), new_state, state)

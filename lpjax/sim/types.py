@@ -49,6 +49,14 @@ class SimSettings:
 
 
 @dataclasses.dataclass(frozen=True)
+class PlantConfig:
+    """``plant.*``'s static key: model (:data:`lpjax.config.choices.PLANTS`), the rigid body with its force
+    tracking or the point mass that takes the commanded force."""
+
+    model: str = "quadrotor"
+
+
+@dataclasses.dataclass(frozen=True)
 class FidelityConfig:
     """``fidelity.*``'s static keys (where the paper and its released code differ; the paper's values):
     the reference, the barrier's derivatives and Hessian, force tracking's normalised desired y axis, the
@@ -76,6 +84,7 @@ class CbfConfig:
     barrier: str = "nearest"
     softmin_hessian: str = "obstacle"
     multi_count: int = 2
+    robot_rows: int = 0
     multi_order: str = "distance"
     in_plane: bool = False
     sampling_margin: str = "none"
@@ -101,8 +110,8 @@ class ControllerConfig:
 
 #: SimConfig's section fields -> their dataclass; each field of one is the key ``<section>.<field>``
 #: of :mod:`lpjax.config.schema` (tests/sim/test_trees.py checks both ways).
-CONFIG_SECTIONS = {"sim": SimSettings, "fidelity": FidelityConfig, "cbf": CbfConfig, "liveness": LivenessConfig,
-                   "controller": ControllerConfig, "sensor": SensorConfig}
+CONFIG_SECTIONS = {"sim": SimSettings, "plant": PlantConfig, "fidelity": FidelityConfig, "cbf": CbfConfig,
+                   "liveness": LivenessConfig, "controller": ControllerConfig, "sensor": SensorConfig}
 
 #: Keys whose values a SimConfig built or replaced directly (tests, scripts, the gradient mode) may
 #: take beyond the schema's choices: ``sim.nearest`` also takes the gradient mode's ``indexed``.
@@ -127,7 +136,8 @@ class SimConfig:
     """Static settings: each distinct value compiles its own program (hashable).
 
     One tree per config section, each field named as its key (``config.cbf.barrier`` is ``cbf.barrier``):
-    ``sim`` (:class:`SimSettings`), ``fidelity`` (:class:`FidelityConfig`), ``cbf`` (:class:`CbfConfig`),
+    ``sim`` (:class:`SimSettings`), ``plant`` (:class:`PlantConfig`), ``fidelity`` (:class:`FidelityConfig`),
+    ``cbf`` (:class:`CbfConfig`),
     ``liveness`` (:class:`LivenessConfig`), ``controller`` (:class:`ControllerConfig`), ``sensor`` (the
     sensor model and its static settings, :class:`lpjax.sensing.sensors.SensorConfig`). Besides them,
     what is derived or picks what runs: num_robots (from ``scenario.starts``); record (keep the
@@ -141,6 +151,7 @@ class SimConfig:
 
     num_robots: int
     sim: SimSettings = SimSettings()
+    plant: PlantConfig = PlantConfig()
     fidelity: FidelityConfig = FidelityConfig()
     cbf: CbfConfig = CbfConfig()
     liveness: LivenessConfig = LivenessConfig()

@@ -210,9 +210,9 @@ def _obstacle_contacts(obstacle, cfg, cbf: bool) -> str:
         text += (" The constraint is the soft-min over the cloud (cbf.barrier=softmin): an obstacle ahead "
                  "enters its weights only once its h is within a few 1/cbf.softmin_kappa of the nearest "
                  "one's, about when the nearest point would switch.")
-    elif barrier == "multi":
+    elif barrier in ("multi", "body"):
         text += (f" The constraint has a row for each of the {_node(cfg, 'cbf.multi_count', 2)} nearest "
-                 "obstacles (cbf.barrier=multi): an obstacle beyond them enters the rows only when it "
+                 f"obstacles (cbf.barrier={barrier}): an obstacle beyond them enters the rows only when it "
                  "becomes one of the nearest.")
     else:
         text += (" The barrier follows only the single nearest point of the cloud: when that point switches "

@@ -777,8 +777,8 @@ def test_config_keys_reach_the_simulator():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi\] \(did you mean softmin\?\)$"),
-    ("cbf.multi_count=5", r"^cbf.multi_count=5: must be an integer in \[2, 4\]$"),
+    ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi, body\] \(did you mean softmin\?\)$"),
+    ("cbf.multi_count=9", r"^cbf.multi_count=9: must be an integer in \[2, 8\]$"),
     ("cbf.softmin_kappa=0", r"^cbf.softmin_kappa=0: must be a finite number > 0$"),
     ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity, reciprocal, margin\]"),
     ("cbf.softmin_hessian=plane", r"^cbf.softmin_hessian='plane': must be one of \[obstacle, exact\]"),
@@ -946,3 +946,89 @@ def test_multi_keeps_h_nonnegative_from_rest_for_a_second(forest, index, bearing
     assume(gap >= 1e-3)
     _, (h, _) = forest["program"]("multi", REST_STEPS)(rest_state(position), jnp.array([*target, 0.0]))
     assert float(jnp.min(h)) >= 0.0, float(jnp.min(h))
+
+
+# ----- one row per obstacle on the known body (cbf.barrier=body) -----
+
+
+@pytest.mark.parametrize("count", [2, 3, 6])
+def test_body_rows_are_the_nearest_spheres_themselves(count):
+    """Each row is |q - c|^2 - (r + delta)^2 of one sphere (static r = 0.25, robots r = 0.1), the rows the
+    ``count`` of least clearance |q - c| - r, gradient 2 (q - c), Hessian 2 I -- checked against a brute
+    force over the spheres."""
+    rng = np.random.default_rng(10 + count)
+    radius, delta = 0.1, 0.12
+    program = jax.jit(lambda q, positions, present, scenario: cb.multi_rows(
+        0, q, positions, present, scenario, delta, jnp.asarray(radius), count, "plane", surface="body"))
+    for _ in range(5):
+        scenario, positions = random_scene(rng, spheres=5, robots=4)
+        k = positions.shape[0]
+        present = jnp.asarray(rng.random(k) < 0.7).at[0].set(True)
+        centres = np.concatenate([np.asarray(scenario.static_sphere_centers), np.asarray(positions)[1:]])
+        radii = np.concatenate([np.full(5, 0.25), np.full(k - 1, radius)])
+        owners = np.concatenate([np.full(5, k), np.arange(1, k)])
+        keep = np.concatenate([np.ones(5, bool), np.asarray(present)[1:]])
+        centres, radii, owners = centres[keep], radii[keep], owners[keep]
+        for _ in range(5):
+            q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
+            distance = np.linalg.norm(centres - q, axis=1)
+            order = np.argsort(distance - radii)[:count]
+            rows = program(jnp.asarray(q), positions, present, scenario)
+            valid = np.asarray(rows.valid)
+            assert valid.sum() == min(count, len(centres))
+            np.testing.assert_allclose(np.asarray(rows.value)[valid], distance[order] ** 2 - (radii[order] + delta) ** 2,
+                                       rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(rows.gradient)[valid], 2.0 * (q - centres[order]), atol=1e-12)
+            np.testing.assert_allclose(np.asarray(rows.hessian)[valid], np.broadcast_to(2.0 * np.eye(3),
+                                                                                        (valid.sum(), 3, 3)))
+            assert np.array_equal(np.asarray(rows.owner_gradient).any(axis=2).argmax(axis=1)[valid], owners[order])
+
+
+def test_inside_a_breached_body_the_body_row_pushes_out_where_the_sample_row_pulls_in():
+    """The geometric cause of deep contacts on the samples (docs/barriers.md): 30 mm inside another robot's
+    sphere (centre distance 0.07 m < r = 0.1 m), the nearest sample lies on the near side, so the sample
+    row's gradient 2 (q - p*) points towards the other centre and its h is above -delta^2 -- the body
+    row's gradient points away and its h reads the overlap."""
+    scenario = make_scenario([[0.0, 0.0], [0.07, 0.0]], [[1.0, 0.0], [-1.0, 0.0]], [], 0.25, dtype=jnp.float64)
+    positions = jnp.asarray([[0.0, 0.0, 0.0], [0.07, 0.0, 0.0]], jnp.float64)
+    present = jnp.ones(2, bool)
+    q = positions[0]
+    away = np.asarray(q - positions[1])
+    samples = cb.multi_rows(0, q, positions, present, scenario, 0.1, 0.1, 2, "plane")
+    body = cb.multi_rows(0, q, positions, present, scenario, 0.1, 0.1, 2, "plane", surface="body")
+    assert float(np.asarray(samples.gradient)[0] @ away) < 0  # towards the other centre
+    assert float(np.asarray(body.gradient)[0] @ away) > 0  # away from it
+    assert float(samples.value[0]) > -0.1**2 - 1e-12  # bounded below by -delta^2
+    np.testing.assert_allclose(float(body.value[0]), 0.07**2 - 0.2**2, atol=1e-12)
+
+
+def test_body_barrier_is_refused_with_a_ray_sensor():
+    with pytest.raises(schema.ConfigError, match="cbf.barrier='body'"):
+        compose_config("controller=livepoint", "cbf.barrier=body", "sensor=lidar")
+    compose_config("controller=livepoint", "cbf.barrier=body", "cbf.multi_order=urgency", "cbf.multi_count=6")
+
+
+@pytest.mark.parametrize("surface", ["samples", "body"])
+def test_robot_rows_give_the_robots_their_own_rows(surface):
+    """cbf.robot_rows=R: the first multi_count rows are the static obstacles' (as if no robot were there),
+    the next R the R other robots of least clearance -- however near the walls are."""
+    rng = np.random.default_rng(7)
+    radius, delta, count, robots_rows = 0.1, 0.12, 3, 2
+    program = jax.jit(lambda q, positions, present, scenario, statics_only: cb.multi_rows(
+        0, q, positions, present, scenario, delta, jnp.asarray(radius), count, "plane", surface=surface,
+        robot_rows=0 if statics_only else robots_rows), static_argnums=4)
+    for _ in range(4):
+        scenario, positions = random_scene(rng, spheres=6, robots=5)
+        present = jnp.ones(5, bool)
+        for _ in range(4):
+            q = rng.uniform(-1.5, 1.5, size=3) * np.array([1, 1, 0])
+            rows = program(jnp.asarray(q), positions, present, scenario, False)
+            assert np.asarray(rows.valid).shape == (count + robots_rows,)
+            alone = program(jnp.asarray(q), positions[:1], present[:1], scenario, True)
+            np.testing.assert_allclose(np.asarray(rows.value)[:count], np.asarray(alone.value), atol=1e-12)
+            owners = np.asarray(rows.owner_gradient).any(axis=2).argmax(axis=1)
+            assert np.all(owners[:count] == 5)  # the static owner
+            others = np.asarray(positions)[1:]
+            clearance = np.linalg.norm(others - q, axis=1) - radius
+            nearest = 1 + np.argsort(clearance)[:robots_rows]
+            assert owners[count:].tolist() == nearest.tolist()

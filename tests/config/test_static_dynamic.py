@@ -31,6 +31,7 @@ CASES = {
     "orca.polygon_sides": (["controller=orca"], "8"),  # the scenario's polygons exist under ORCA only
     "cbf.multi_order": (["cbf.barrier=multi"], "urgency"),
     "cbf.sampling_margin": (["cbf.barrier=multi"], "cover"),
+    "cbf.robot_rows": (["cbf.barrier=body"], "2"),
     "liveness.thresh": ([], "0.3"),
     "liveness.release_thresh": ([], "1.0"),
     "sensor.model": ([], "lidar"),
