@@ -60,8 +60,9 @@ YIELDING_ROBOTS = ("slower", "lower_index")
 
 #: ``cbf.barrier``: the nearest point's (the paper's), the composite soft-min over the cloud, one row per
 #: nearest obstacle on its samples (multi), or one row per nearest obstacle on the known body itself,
-#: h = |q - c|^2 - (r + delta)^2 (body; lpjax.barriers.composite.multi_rows).
-BARRIERS = ("nearest", "softmin", "multi", "body")
+#: h = |q - c|^2 - (r + delta)^2 (body; lpjax.barriers.composite.multi_rows), or one first-order row per
+#: obstacle on the pair's stopping segment, which braking always satisfies (braking; lpjax.barriers.braking).
+BARRIERS = ("nearest", "softmin", "multi", "body", "braking")
 #: The barriers with one row per obstacle (multi_count, multi_order, neighbor motion per owner).
 ROW_BARRIERS = ("multi", "body")
 #: ``cbf.neighbor_motion``: the other robots' points fixed over the step (the paper's), moving at their

@@ -353,7 +353,12 @@ class Cbf:
                            "the nearest point (the paper's); softmin: h = -(1/kappa) log sum_j exp(-kappa h_j) over "
                            "the cloud, one constraint; multi: one row per nearest distinct obstacle (each robot, each "
                            "static sphere) on its sampled points, an exact active-set QP; body: the same rows on the "
-                           "known spheres themselves, h = |q - c|^2 - (r + delta)^2 (the exact sensor only)")
+                           "known spheres themselves, h = |q - c|^2 - (r + delta)^2 (the exact sensor only); braking: one "
+                           "first-order row per obstacle on the pair's stopping segment under a = -beta v, which "
+                           "braking always satisfies (lpjax.barriers.braking; the exact sensor only)")
+    braking_rate: float = key(2.0, gt=0, dynamic=True,
+                              doc="[1/s] cbf.barrier=braking: the rate beta of the braking a = -beta v whose "
+                                  "stopping segment the barrier keeps clear (stopping distance |v| / beta)")
     softmin_kappa: float = key(500.0, gt=0, dynamic=True,
                                doc="[1/m^2] cbf.barrier=softmin's sharpness: h is within log(N)/kappa below the "
                                    "nearest-point h (500: the doorway's gap centre keeps about 2/3 of its h)")
@@ -362,7 +367,7 @@ class Cbf:
                                    "curvature, without the transfer of weight between obstacles (~kappa where their "
                                    "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
-                           doc="rows of cbf.barrier=multi or body: the m nearest obstacles (static)")
+                           doc="rows of cbf.barrier=multi, body or braking: the m nearest obstacles (static)")
     robot_rows: int = key(0, ge=0, le=max(MULTI_COUNTS),
                           doc="cbf.barrier=multi or body (static): 0: the other robots share the multi_count rows "
                               "with the static obstacles; R > 0: multi_count rows for the static obstacles and R "
@@ -836,12 +841,15 @@ def check_rules(data: dict) -> None:
     if cbf["in_plane"] and not data["fidelity"]["planar_clamp"]:
         raise ConfigError(error_line("cbf.in_plane", True, "false with fidelity.planar_clamp=false (the plane is the "
                                      "clamp's)"))
+    if cbf["barrier"] == "braking" and cbf["neighbor_motion"] != "reciprocal":
+        raise ConfigError(error_line("cbf.neighbor_motion", cbf["neighbor_motion"], "reciprocal with "
+                                     "cbf.barrier=braking (its robot rows split each pair's condition in halves)"))
     if cbf["neighbor_motion"] in ("reciprocal", "margin") and cbf["barrier"] == "softmin":
         raise ConfigError(error_line("cbf.neighbor_motion", cbf["neighbor_motion"], "none or velocity with "
                                      "cbf.barrier=softmin (a soft-min row mixes owners; reciprocal and margin act on "
                                      "one robot's row)"))
     for name, default, allowed in (("multi_order", "distance", ROW_BARRIERS), ("sampling_margin", "none", ("multi",)),
-                                   ("robot_rows", 0, ROW_BARRIERS)):
+                                   ("robot_rows", 0, ROW_BARRIERS + ("braking",))):
         if cbf[name] != default and cbf["barrier"] not in allowed:
             raise ConfigError(error_line(f"cbf.{name}", cbf[name],
                                          f"{default} with cbf.barrier={cbf['barrier']} (a choice of the rows of "
@@ -952,10 +960,10 @@ def _check_sensor(data, controller) -> None:
         if data["cbf"]["robot_rows"]:
             raise ConfigError(error_line("cbf.robot_rows", data["cbf"]["robot_rows"], f"0 with sensor.model={model} "
                                          "(the robots' own rows are the exact sensor's)"))
-        if data["cbf"]["barrier"] == "body":
-            raise ConfigError(error_line("cbf.barrier", "body", f"nearest, softmin or multi with sensor.model={model} "
-                                         "(the body barrier needs the spheres' centres, which a ray sensor does not "
-                                         "give)"))
+        if data["cbf"]["barrier"] in ("body", "braking"):
+            raise ConfigError(error_line("cbf.barrier", data["cbf"]["barrier"], f"nearest, softmin or multi with "
+                                         f"sensor.model={model} (the {data['cbf']['barrier']} barrier needs the "
+                                         "spheres' centres, which a ray sensor does not give)"))
         if data["cbf"]["sampling_margin"] != "none":
             raise ConfigError(error_line("cbf.sampling_margin", data["cbf"]["sampling_margin"],
                                          f"none with sensor.model={model} (cover is the sampled spheres' margin)"))

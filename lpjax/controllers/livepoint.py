@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from lpjax.barriers import braking as braking_lib
 from lpjax.barriers import point_cloud as barrier_lib
 from lpjax.barriers.composite import MULTI_EXTRA_SPHERES, concatenate_rows, slice_rows
 from lpjax.liveness import hold as liveness_hold
@@ -270,6 +271,18 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
                              rows=None if seen.rows is None else barrier_lib.rows_in_plane(seen.rows))
     force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
                                           view.previous_position, scenario, params, config)
+    if config.cbf.barrier == "braking":  # first-order rows on the stopping segments (lpjax.barriers.braking)
+        rows = braking_lib.braking_rows(view.robot, view.state.position, view.state.velocity, view.positions,
+                                        view.velocities, view.present, scenario, params.cbf.delta,
+                                        params.sensor.robot_radius, params.cbf.braking_rate, params.cbf.alpha1,
+                                        plant.mass, plant.gravity, config.cbf.multi_count, config.cbf.robot_rows)
+        normals, offsets = rows.normals, rows.offsets
+        if config.cbf.in_plane:
+            normals = normals * jnp.array([1.0, 1.0, 0.0], normals.dtype)
+        qp = solve_active_set_qp(force_nominal, normals, offsets)
+        # no force meets every row (some h < 0 already): brake, the action that lowers no h
+        braking = braking_lib.braking_force(view.state.velocity, params.cbf.braking_rate, plant.mass, plant.gravity)
+        return Command(jnp.where(qp.feasible, qp.solution, braking), qp.active, qp.feasible, carry)
     if seen.rows is None:
         normal, offset = barrier_lib.force_cbf_constraint(seen.barrier, view.state.velocity, plant.mass,
                                                           plant.gravity, params.cbf.alpha0, params.cbf.alpha1)

@@ -195,12 +195,14 @@ class SimStepParams(NamedTuple):
 
 class CbfParams(NamedTuple):
     """``cbf.*``'s dynamic keys: delta [m], the safety distance; alpha0 [1/s^2] and alpha1 [1/s], the
-    CBF gains; softmin_kappa [1/m^2], the soft-min barrier's sharpness (``cbf.barrier=softmin``)."""
+    CBF gains; softmin_kappa [1/m^2], the soft-min barrier's sharpness (``cbf.barrier=softmin``);
+    braking_rate [1/s], the stopping segment's beta (``cbf.barrier=braking``)."""
 
     delta: Array
     alpha0: Array
     alpha1: Array
     softmin_kappa: Array
+    braking_rate: Array
 
 
 class LivenessParams(NamedTuple):

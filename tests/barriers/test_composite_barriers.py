@@ -777,7 +777,7 @@ def test_config_keys_reach_the_simulator():
 
 
 @pytest.mark.parametrize("override, message", [
-    ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi, body\] \(did you mean softmin\?\)$"),
+    ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi, body, braking\] \(did you mean softmin\?\)$"),
     ("cbf.multi_count=9", r"^cbf.multi_count=9: must be an integer in \[2, 8\]$"),
     ("cbf.softmin_kappa=0", r"^cbf.softmin_kappa=0: must be a finite number > 0$"),
     ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity, reciprocal, margin\]"),
@@ -1032,3 +1032,44 @@ def test_robot_rows_give_the_robots_their_own_rows(surface):
             clearance = np.linalg.norm(others - q, axis=1) - radius
             nearest = 1 + np.argsort(clearance)[:robots_rows]
             assert owners[count:].tolist() == nearest.tolist()
+
+
+# ----- the stopping-segment barrier (cbf.barrier=braking) -----
+
+
+def test_braking_satisfies_every_braking_row_whenever_every_h_is_nonnegative():
+    """The barrier's design property (lpjax.barriers.braking): a = -beta v meets every row at once, so the
+    decentralised QP is feasible while every h >= 0 -- over random planar crowds with a static sphere."""
+    from lpjax.barriers import braking
+
+    rng = np.random.default_rng(0)
+    m, g, beta, alpha, delta = 0.92, 9.81, 2.0, 4.0, 0.12
+    checked = 0
+    for _ in range(200):
+        k = 6
+        pos = rng.uniform(-1, 1, size=(k, 3)) * np.array([1, 1, 0])
+        vel = rng.normal(size=(k, 3)) * np.array([1, 1, 0])
+        scenario = make_scenario(pos[:, :2].tolist(), pos[:, :2].tolist(), [[0.5, 0.5]], 0.25, point_budget=500,
+                                 dtype=jnp.float64)
+        rows = braking.braking_rows(0, jnp.asarray(pos[0]), jnp.asarray(vel[0]), jnp.asarray(pos), jnp.asarray(vel),
+                                    jnp.ones(k, bool), scenario, delta, 0.1, beta, alpha, m, g, 2, 4)
+        valid = np.asarray(rows.valid)
+        if np.any(np.asarray(rows.value)[valid] < 0):
+            continue
+        checked += 1
+        force = np.asarray(braking.braking_force(jnp.asarray(vel[0]), beta, m, g))
+        slack = np.asarray(rows.normals) @ force + np.asarray(rows.offsets)
+        assert np.all(slack[valid] >= -1e-9 * (1 + np.abs(np.asarray(rows.offsets)[valid])))
+    assert checked > 50
+
+
+def test_stopping_segment_barrier_against_a_dense_sampling_of_the_segment():
+    """h is the squared distance from the origin to the segment dp + s dv / beta, s in [0, 1], minus D^2."""
+    from lpjax.barriers import braking
+
+    rng = np.random.default_rng(1)
+    dp, dv = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    b = braking.segment_barrier(jnp.asarray(dp), jnp.asarray(dv), jnp.full(50, 0.2), 2.0)
+    s = np.linspace(0, 1, 20001)
+    dense = np.min(np.sum((dp[:, None] + s[None, :, None] * dv[:, None] / 2.0) ** 2, axis=-1), axis=1) - 0.04
+    np.testing.assert_allclose(np.asarray(b.value), dense, atol=1e-6)
