@@ -251,6 +251,16 @@ def _collision_notes(collided, cfg) -> list[str]:
         notes.append(f"With fidelity.stop_at_collision = false (the released code's way) a run goes on after a "
                      f"contact and still counts as a collision; {went_on} of these {len(collided)} then had "
                      "every robot arrive.")
+    elif "agents" in collided and len(collided) and int(collided.agents.max()) > 2:
+        k = int(collided.agents.max())
+        share = 100.0 * float(collided.agents_collided.sum()) / float(collided.agents.sum())
+        left = 100.0 * float(collided.agents_arrived.sum()) / float(collided.agents.sum())
+        notes.append(f"With fidelity.stop_at_collision = true a run stops at its first contact: the robots in it (two "
+                     f"in a robot-robot contact) count as collided and the other robots never get to arrive, so "
+                     f"the per-agent collision rate of these runs is about 2/k of the robots (2/{k} = "
+                     f"{200.0 / k:.1f} %; measured {share:.1f} %, {left:.1f} % arrived before the stop) and says "
+                     "nothing of the others; for per-agent rates as GCBF+ counts them (every robot flies on to "
+                     "the horizon) run with fidelity.stop_at_collision=false.")
     if float(_node(cfg, "metrics.contact_tolerance", 0.0)) == 0:
         notes.append("A contact of any depth counts (metrics.contact_tolerance = 0).")
     return [" ".join(notes)] if notes else []
