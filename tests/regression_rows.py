@@ -26,8 +26,10 @@ def case_rows(case: str, output_dir: str):
     from lpjax import sweep
 
     controller, scenario, fidelity = case.split("/")
-    overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "mc.runs=15",
-                 "mc.chunk=16", "mc.compile_cache=null", "mc.devices=1"]
+    # sim.steps=400: the horizon the tables were recorded with (the default became 3x the straight-line time,
+    # 452 and 300 steps here; this fixture is about the code paths, not the defaults)
+    overrides = [f"controller={controller}", f"scenario={scenario}", f"fidelity={fidelity}", "sim.steps=400",
+                 "mc.runs=15", "mc.chunk=16", "mc.compile_cache=null", "mc.devices=1"]
     _, points = sweep.expand_overrides(overrides)
     runs = sweep.execute(points, output_dir=output_dir, quiet=True)["runs"]
     runs.insert(0, "case", case)

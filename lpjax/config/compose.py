@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 
+from lpjax.config.derived import DERIVED_KEYS
 from lpjax.config.schema import ConfigError, GROUPS, check_delete, check_override, error_text, validate
 
 
@@ -16,6 +17,21 @@ from lpjax.config.schema import ConfigError, GROUPS, check_delete, check_overrid
 class GridPoint:
     overrides: list[str]  # full override list for compose
     values: dict[str, str]  # swept key -> value as written
+    #: derived key (lpjax.config.derived.DERIVED_KEYS) -> whether it followed its default here (left unset);
+    #: filled by compose_points
+    derived: dict[str, bool] = dataclasses.field(default_factory=dict)
+
+
+def derived_here(cfg) -> dict[str, bool]:
+    """Derived key -> whether ``cfg`` (composed, not yet resolved) leaves it to its default interpolation."""
+    from omegaconf import OmegaConf
+
+    out = {}
+    for key in DERIVED_KEYS:
+        parent, _, leaf = key.rpartition(".")
+        node = OmegaConf.select(cfg, parent)
+        out[key] = node is not None and leaf in node and OmegaConf.is_interpolation(node, leaf)
+    return out
 
 
 def override_key(override: str) -> str:
@@ -95,6 +111,7 @@ def compose_points(points: list[GridPoint], resolve: bool = True):
                 composed = compose("config", overrides=point.overrides, return_hydra_config=True)
                 hydra_cfg = composed.hydra
                 cfg = OmegaConf.masked_copy(composed, [k for k in composed.keys() if k != "hydra"])
+                point.derived = derived_here(cfg)
                 if resolve:
                     OmegaConf.resolve(cfg)
             except (HydraException, OmegaConfBaseException) as error:

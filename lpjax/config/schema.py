@@ -34,7 +34,7 @@ from lpjax.config.choices import (
     NEIGHBOR_MOTIONS, ORDERS, PERTURBATIONS, PLANTS, REFERENCE_TRAJECTORIES, ROW_BARRIERS, RULES, SAMPLING_MARGINS,
     SENSORS, SOFTMIN_CURVATURES, YIELDING_ROBOTS,
 )
-from lpjax.config.derived import threshold_from_zeta
+from lpjax.config.derived import HorizonError, horizon_steps, threshold_from_zeta
 from lpjax.scenarios.families import FAMILIES, LayoutError, layout, layout_part
 
 
@@ -44,6 +44,20 @@ class ConfigError(ValueError):
 
 if not OmegaConf.has_resolver("lpjax.thresh_from_zeta"):
     OmegaConf.register_new_resolver("lpjax.thresh_from_zeta", lambda zeta: threshold_from_zeta(float(zeta)))
+
+
+def _horizon_steps(multiple, preferred_speed, control_dt, *, _root_) -> int:
+    """``${lpjax.horizon:multiple,preferred_speed,control_dt}``: sim.steps' default
+    (:func:`lpjax.config.derived.horizon_steps`) over the config's scenario.starts and scenario.goals."""
+    try:
+        starts, goals = (OmegaConf.to_container(_root_.scenario[name], resolve=True) for name in ("starts", "goals"))
+        return horizon_steps(starts, goals, float(preferred_speed), float(control_dt), float(multiple))
+    except HorizonError as error:
+        raise ConfigError(str(error)) from None
+
+
+if not OmegaConf.has_resolver("lpjax.horizon"):
+    OmegaConf.register_new_resolver("lpjax.horizon", _horizon_steps)
 
 
 @functools.lru_cache(maxsize=64)
@@ -294,7 +308,12 @@ class FidelitySchema:
 
 @dataclass
 class Sim:
-    steps: int = key(400, ge=1, doc="control steps per run")
+    steps: int = key("${lpjax.horizon:${sim.horizon_multiple},${nominal.preferred_speed},${sim.control_dt}}", ge=1,
+                     doc="control steps per run; unless set, ceil(sim.horizon_multiple T_line / sim.control_dt), "
+                         "T_line = max over robots |goal - start| / nominal.preferred_speed (the farthest robot's "
+                         "straight-line time)")
+    horizon_multiple: float = key(3.0, gt=0, doc="sim.steps' default: this many times the straight-line time at "
+                                                 "the preferred speed (static: it sets sim.steps)")
     substeps: int = key(20, ge=1, doc="RK4 sub-steps per control step (sub-step = sim.control_dt / sim.substeps)")
     control_dt: float = key(0.02, gt=0, dynamic=True,
                             doc="[s] control period (sub-step = sim.control_dt / sim.substeps); a traced value: "

@@ -30,6 +30,7 @@ from lpjax.scenarios.scene import initial_positions, run_seed
 from lpjax.sim.from_config import DYNAMIC_KEYS, check_host_maps, run_inputs_from_config, scenario_from_config
 from lpjax.sim.from_config import sim_config_from_config, sim_params_from_config
 from lpjax.sweep import report as report_lib
+from lpjax.sweep.keys import derived_columns, group_signature
 from lpjax.sweep.report import summary_table, sweep_report
 from lpjax.sweep.results import IDENTITY_COLUMNS, Results, records_from_sweep, run_rows, summarize
 
@@ -74,11 +75,12 @@ class GroupPlan:
 
 
 def plan_groups(points: list[GridPoint], configs) -> list[GroupPlan]:
-    """Group grid points by static signature; a shard ``i/n`` keeps the runs with index % n == i."""
+    """Group grid points by static signature (:func:`lpjax.sweep.keys.group_signature`: the swept static
+    keys and the resolved derived ``sim.steps``); a shard ``i/n`` keeps the runs with index % n == i."""
 
     by_signature: dict[tuple, list] = {}
     for index, (point, (cfg, _)) in enumerate(zip(points, configs)):
-        by_signature.setdefault(static_signature(point), []).append((index, cfg))
+        by_signature.setdefault(group_signature(point, cfg), []).append((index, cfg))
     plans = []
     for g, members in enumerate(by_signature.values()):
         point_ids, runs, seeds, noises = [], [], [], []
@@ -124,7 +126,8 @@ def start_columns(positions: np.ndarray) -> dict:
 
 def chunk_frame(plan: GroupPlan, start: int, stop: int, metrics, control_dt, grid_keys, configs, positions):
     """The per-run rows of runs [start, stop) of a group; ``positions`` (stop - start, k, 3): their
-    initial positions."""
+    initial positions; ``grid_keys``: the swept keys, then the derived keys that followed their inputs
+    (:attr:`SweepSetup.columns`), each a column of the value that ran."""
     import pandas as pd
 
     point = plan.point[start:stop]
@@ -302,6 +305,12 @@ class SweepSetup:
     plans: list
     manifest: dict
 
+    @property
+    def columns(self) -> list:
+        """The per-point columns of runs.parquet: the swept keys, then each derived key that followed its
+        inputs at some point (:func:`lpjax.sweep.keys.derived_columns`) with its resolved value."""
+        return self.grid_keys + [k for k in derived_columns(self.points) if k not in self.grid_keys]
+
 
 def plan_sweep(points: list[GridPoint]) -> SweepSetup:
     """Compose and validate every grid point (:func:`compose_points`), refuse several shards in one
@@ -340,8 +349,11 @@ def compute(setup: SweepSetup, store, quiet: bool = False) -> dict:
     started = time.perf_counter()
     with tqdm(total=total_runs, desc="runs", unit="run", disable=quiet or None, file=sys.stderr) as bar:
         for plan in plans:
-            group_frames, timing = run_group(plan, configs, grid_keys, store, bar.update)
+            group_frames, timing = run_group(plan, configs, setup.columns, store, bar.update)
             timing["group"] = dict(static_signature(points[plan.members[0][0]]))
+            if [static_signature(points[p.members[0][0]]) for p in plans].count(static_signature(
+                    points[plan.members[0][0]])) > 1:  # groups apart only by a derived sim.steps: say it
+                timing["group"]["sim.steps"] = int(plan.members[0][1].sim.steps)
             frames.extend(group_frames)
             timings.append(timing)
             if len(plan.members[0][1].record):
@@ -434,7 +446,7 @@ def execute(points: list[GridPoint], output_dir: str | None = None, quiet: bool 
     finally:
         store.close()
     return {"output_dir": output_dir, "runs": runs, "summary": summary, "meta": meta, "configs": configs,
-            "written": written, "grid_keys": grid_keys, "records": records}
+            "written": written, "grid_keys": grid_keys, "records": records, "points": setup.points}
 
 
 def make_results(runs, summary, records, configs, grid_keys, meta, output_dir):

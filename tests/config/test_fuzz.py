@@ -35,7 +35,9 @@ from lpjax.sim.metrics import STATUS_NAMES
 from lpjax import sweep  # the package: the command (main) and the sweep's work (execute, ...)
 
 KEYS = schema.KEYS
-DEFAULTS = {k: OmegaConf.select(OmegaConf.structured(schema.ConfigSchema), k) for k in KEYS}
+#: (sim.steps' default follows the scenario's starts and goals, which the schema alone leaves unset: None)
+DEFAULTS = {k: OmegaConf.select(OmegaConf.structured(schema.ConfigSchema), k, throw_on_resolution_failure=False)
+            for k in KEYS}
 CONF = os.path.dirname(os.path.abspath(lpjax.conf.__file__))
 #: Each config group's options: the presets in conf/<group>/.
 GROUP_OPTIONS = {group: sorted(name[:-5] for name in os.listdir(os.path.join(CONF, group)) if name.endswith(".yaml"))
@@ -308,7 +310,7 @@ def _rules():
 
     def sweep_element(draw):
         key = draw(st.sampled_from(["cbf.delta", "liveness.zeta", "mc.init_noise", "sim.steps"]))
-        good = text(DEFAULTS[key])
+        good = "400" if key == "sim.steps" else text(DEFAULTS[key])  # (sim.steps' default is derived)
         bad = {"cbf.delta": "-0.1", "liveness.zeta": "0.5", "mc.init_noise": "-1", "sim.steps": "0"}[key]
         return [f"{key}={good},{bad}"], [key]
 

@@ -9,6 +9,7 @@ or the Scenario (its shapes, dtypes or static data) and no SimParams leaf except
 named below. Keys that feed neither tree are classified here, each with its reason; every key of
 the schema is in exactly one class (a new key fails until it is classified)."""
 
+import dataclasses
 import math
 
 import jax
@@ -19,7 +20,7 @@ from omegaconf import OmegaConf
 from helpers import compose_config
 from lpjax.config import schema
 from lpjax.sim.from_config import scenario_from_config, sim_config_from_config, sim_params_from_config
-from lpjax.sim.types import PARAMS_SECTIONS
+from lpjax.sim.types import CONFIG_SECTIONS, PARAMS_SECTIONS
 from lpjax.sweep.executor import GridPoint, plan_groups
 
 #: key -> (the overrides it needs to be valid or to matter, the other value, as on the command line).
@@ -33,6 +34,7 @@ CASES = {
     "cbf.sampling_margin": (["cbf.barrier=multi"], "cover"),
     "cbf.robot_rows": (["cbf.barrier=body"], "2"),
     "liveness.thresh": ([], "0.3"),
+    "sim.steps": ([], "7"),  # (its default follows the scenario: the schema alone cannot resolve it)
     "liveness.release_thresh": ([], "1.0"),
     "sensor.model": ([], "lidar"),
     "sensor.noise": (["sensor=lidar"], "0.01"),
@@ -59,6 +61,15 @@ CASES = {
 #: (paths) that move with it. The group still compiles per value of the key (it is static).
 DERIVED_LEAVES = {
     "sim.substeps": {"plant.substep_dt"},  # substep_dt = sim.control_dt / sim.substeps
+}
+
+#: Dynamic keys that also move a static value, a derived default's input: key -> the SimConfig fields
+#: (paths) that move with it while that default is left unset (sim.steps: ceil(sim.horizon_multiple T_line /
+#: sim.control_dt), T_line = the farthest |goal - start| / nominal.preferred_speed). Set, nothing static
+#: moves; the sweep's static groups split by the resolved value (lpjax.sweep.keys.group_signature).
+MOVES_DERIVED_STATIC = {
+    "nominal.preferred_speed": {"sim.steps"},
+    "sim.control_dt": {"sim.steps"},
 }
 
 #: A method's own keys reach the trees only under that method (its controller's hooks build them):
@@ -168,8 +179,20 @@ DYNAMIC = sorted(schema.DYNAMIC_KEYS - set(STUDY_SIDE))
 STATIC = sorted(set(schema.KEYS) - schema.DYNAMIC_KEYS - set(NEITHER))
 
 
+def config_differences(key: str) -> set:
+    """The SimConfig section fields (``sim.steps``, ...) that differ between the base and ``key``'s other value."""
+    context, value = CASES.get(key, (METHOD_CONTEXT.get(key.split(".")[0], []), None))
+    value = other_value(key) if value is None else value
+    config0, config1 = base_trees(tuple(context))[0], trees([*context, f"{key}={value}"])[0]
+    return {f"{section}.{f.name}" for section in CONFIG_SECTIONS for f in dataclasses.fields(getattr(config0, section))
+            if getattr(getattr(config0, section), f.name) != getattr(getattr(config1, section), f.name)}
+
+
 @pytest.mark.parametrize("key", DYNAMIC)
 def test_a_dynamic_key_moves_only_traced_leaves(key):
+    if key in MOVES_DERIVED_STATIC:  # with the derived default left unset: exactly those static fields move
+        assert config_differences(key) == MOVES_DERIVED_STATIC[key], key
+        CASES.setdefault(key, (["sim.steps=400"], None))  # set: nothing static moves
     config_changed, scenario_paths, param_paths, initial, overrides = changed(key)
     assert not config_changed, f"{' '.join(overrides)}: SimConfig changed (a dynamic key must not)"
     assert not scenario_paths, f"{' '.join(overrides)}: the Scenario changed at {sorted(scenario_paths)}"

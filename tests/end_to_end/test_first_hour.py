@@ -87,7 +87,10 @@ def test_help_lists_groups_and_every_key_with_its_default(capsys):
     thresh = next(line for line in lines if line.strip().startswith("liveness.thresh ="))
     assert f"= {threshold_from_zeta(2.0):.6g} (= ${{lpjax.thresh_from_zeta:${{liveness.zeta}}}})" in thresh
     assert "a finite number in [0," in text.split("liveness.thresh =")[1][:200]
-    assert any(line.strip().startswith("sim.steps = 400: an integer >= 1") for line in lines)
+    # the doorway's horizon: 3 x its farthest straight line, |(0.5, 3) - (0.25, 0)| / 1 m/s, in 0.02 s steps
+    steps = math.ceil(3 * math.hypot(0.25, 3.0) / 1.0 / 0.02)
+    assert any(line.strip().startswith(f"sim.steps = {steps} (=") for line in lines), steps
+    assert "${lpjax.horizon:${sim.horizon_multiple},${nominal.preferred_speed},${sim.control_dt}}" in text
     # each group's line with its wrapped continuation lines (indented past the group's name)
     groups = {line.split()[0]: " ".join([line] + list(itertools.takewhile(lambda l: l.startswith(" " * 4),
                                                                            lines[n + 1:])))

@@ -109,7 +109,7 @@ runtime.configure(devices=2, compile_cache=None)
 import jax
 from lpjax import batching, sweep
 assert jax.device_count() == 2, jax.devices()
-BASE = ["scenario=doorway", "fidelity.stop_at_collision=false", "mc.seed=7", "mc.compile_cache=null"]
+BASE = ["scenario=doorway", "fidelity.stop_at_collision=false", "sim.steps=400", "mc.seed=7", "mc.compile_cache=null"]
 for name, extra in json.loads(sys.argv[1]).items():
     _, points = sweep.expand_overrides(BASE + extra)
     with tempfile.TemporaryDirectory() as tmp:

@@ -37,6 +37,7 @@ STATIC_ELSEWHERE = {
     "controller.replayed_robot": "SimConfig.replayed_robot (a scripted robot of the rollout)",
     "sensitivity.relax": "SimConfig.relax (the gradient mode's switch)",
     "sim.dtype": "every array's dtype",
+    "sim.horizon_multiple": "SimConfig.sim.steps (the default it sets, ceil(multiple T_line / control_dt))",
     "orca": "SimConfig.method_config (the controller's static_config) or the Scenario",
     "mpc": "SimConfig.method_config",
     "mpnet": "the controller's host inputs",
