@@ -21,6 +21,7 @@ import numpy as np
 
 from lpjax import controllers
 from lpjax.config.messages import WIDTH, wrap  # noqa: F401 (re-exported: they were defined here)
+from lpjax.sweep import keys as keys_lib
 
 #: Console width of everything printed here.
 KNOWN_BEHAVIOUR = "docs/known-behaviour.md"
@@ -431,8 +432,9 @@ def _render(columns) -> list[str]:
     return [" " + line([t for t, _, _ in columns])] + [" " + line([c[r] for _, c, _ in columns]) for r in range(rows)]
 
 
-def header(cfg, total_runs: int, points: int) -> list[str]:
-    """What ran: scenario, controller, preset, runs (the nominal one and the perturbed), steps."""
+def header(cfg, total_runs: int, points: int, steps: list[int] | None = None) -> list[str]:
+    """What ran: scenario, controller, preset, runs (the nominal one and the perturbed), steps
+    (``steps``: every grid point's sim.steps, when they differ; else ``cfg``'s)."""
     runs = int(_node(cfg, "mc.runs"))
     names = (_node(cfg, "scenario.name"), _node(cfg, "controller.name"), _node(cfg, "fidelity.name"))
     what = "{} · {} · fidelity={}".format(*names) if points == 1 else f"{points} grid points"
@@ -440,8 +442,11 @@ def header(cfg, total_runs: int, points: int) -> list[str]:
     per_point = f"run 0 nominal + {perturbed} perturbed (mc.runs={runs})" if points == 1 else \
         "each: run 0 nominal + mc.runs perturbed"
     text = (f"{what}: {total_runs} runs, {per_point}; start jitter {float(_node(cfg, 'mc.init_noise')):g} m std "
-            f"(mc.init_noise, mc.seed={int(_node(cfg, 'mc.seed'))}); at most {int(_node(cfg, 'sim.steps'))} steps "
-            f"({horizon_s(cfg):.2f} s)")
+            f"(mc.init_noise, mc.seed={int(_node(cfg, 'mc.seed'))}); ")
+    if steps and len(set(steps)) > 1:
+        text += f"at most {min(steps)} to {max(steps)} steps by grid point (sim.steps)"
+    else:
+        text += f"at most {int(_node(cfg, 'sim.steps'))} steps ({horizon_s(cfg):.2f} s)"
     if _node(cfg, "mc.shard") is not None:
         text += f"; shard {_node(cfg, 'mc.shard')}"
     return wrap(text)
@@ -494,7 +499,10 @@ def sweep_report(result) -> str:
     grid_keys = result.get("grid_keys", [])
     points = len(configs)
     labels = _node(configs[0][0], "scenario.paper_labels")
-    lines = header(configs[0][0], len(runs), points) + [""]
+    lines = header(configs[0][0], len(runs), points, [int(_node(cfg, "sim.steps")) for cfg, _ in configs])
+    notes = (keys_lib.derived_lines(result["points"], configs, grid_keys) if "points" in result else []) \
+        + keys_lib.ignored_lines(configs, grid_keys)
+    lines += notes + [""]
     if points == 1:
         lines += point_block(runs, summary.iloc[0], configs[0][0], labels)
     else:

@@ -4,7 +4,9 @@ Python API's result types (:class:`Results`, :class:`Records`; :mod:`lpjax.api` 
 
 Per-run columns (stable names scripts may rely on; docs/sweeps.md describes each): ``scenario``,
 ``controller``, ``fidelity`` (what ran, in every table), the other swept keys under their dotted
-names, ``point`` (index of the grid point, as in config.yaml), ``run`` (index within its grid
+names, each derived key that followed its inputs (``liveness.thresh`` from ``liveness.zeta``,
+``sim.steps`` from the straight-line time; lpjax.config.derived.DERIVED_KEYS) with the value that ran,
+``point`` (index of the grid point, as in config.yaml), ``run`` (index within its grid
 point; 0 is the nominal run), ``seed`` (the run's own seed), ``nominal``, ``start_x_<i>``,
 ``start_y_<i>``, ``start_z_<i>`` [m] (robot i's initial position: the run's start jitter),
 ``status``, ``event_step``, ``robot_collision``, ``obstacle_collision``, for each robot i (scenario
@@ -26,6 +28,7 @@ from typing import ClassVar
 import numpy as np
 import pandas as pd
 
+from lpjax.config.derived import DERIVED_KEYS
 from lpjax.sim.metrics import NO_DISTANCE, STATUS_NAMES, RunMetrics
 from lpjax.sweep.report import robot_names
 from lpjax.sweep.store import atomic_write  # noqa: F401 (re-exported)
@@ -134,8 +137,11 @@ RATE_STATUSES = ("success", "collision", "deadlock", "numerical_failure", "plann
 
 
 def summary_keys(runs: pd.DataFrame, grid_keys: list[str]) -> list[str]:
-    """The columns a summary groups by: the identity columns present, then the other swept keys."""
-    return [c for c in IDENTITY_COLUMNS if c in runs.columns] + [k for k in grid_keys if k not in IDENTITY_COLUMNS]
+    """The columns a summary groups by: the identity columns present, then the other swept keys, then
+    the derived keys' columns present (lpjax.config.derived.DERIVED_KEYS; functions of the grid point, so
+    they split no group: summary.csv carries the value that ran)."""
+    swept = [c for c in IDENTITY_COLUMNS if c in runs.columns] + [k for k in grid_keys if k not in IDENTITY_COLUMNS]
+    return swept + [k for k in DERIVED_KEYS if k in runs.columns and k not in swept]
 
 
 def summarize(runs: pd.DataFrame, grid_keys: list[str], num_robots: int, paper_labels: list[str] | None) -> pd.DataFrame:
