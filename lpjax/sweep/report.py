@@ -21,6 +21,7 @@ import numpy as np
 
 from lpjax import controllers
 from lpjax.config.messages import WIDTH, wrap  # noqa: F401 (re-exported: they were defined here)
+from lpjax.sweep import keys as keys_lib
 
 #: Console width of everything printed here.
 KNOWN_BEHAVIOUR = "docs/known-behaviour.md"
@@ -251,6 +252,16 @@ def _collision_notes(collided, cfg) -> list[str]:
         notes.append(f"With fidelity.stop_at_collision = false (the released code's way) a run goes on after a "
                      f"contact and still counts as a collision; {went_on} of these {len(collided)} then had "
                      "every robot arrive.")
+    elif "agents" in collided and len(collided) and int(collided.agents.max()) > 2:
+        k = int(collided.agents.max())
+        share = 100.0 * float(collided.agents_collided.sum()) / float(collided.agents.sum())
+        left = 100.0 * float(collided.agents_arrived.sum()) / float(collided.agents.sum())
+        notes.append(f"With fidelity.stop_at_collision = true a run stops at its first contact: the robots in it (two "
+                     f"in a robot-robot contact) count as collided and the other robots never get to arrive, so "
+                     f"the per-agent collision rate of these runs is about 2/k of the robots (2/{k} = "
+                     f"{200.0 / k:.1f} %; measured {share:.1f} %, {left:.1f} % arrived before the stop) and says "
+                     "nothing of the others; for per-agent rates as GCBF+ counts them (every robot flies on to "
+                     "the horizon) run with fidelity.stop_at_collision=false.")
     if float(_node(cfg, "metrics.contact_tolerance", 0.0)) == 0:
         notes.append("A contact of any depth counts (metrics.contact_tolerance = 0).")
     return [" ".join(notes)] if notes else []
@@ -421,8 +432,9 @@ def _render(columns) -> list[str]:
     return [" " + line([t for t, _, _ in columns])] + [" " + line([c[r] for _, c, _ in columns]) for r in range(rows)]
 
 
-def header(cfg, total_runs: int, points: int) -> list[str]:
-    """What ran: scenario, controller, preset, runs (the nominal one and the perturbed), steps."""
+def header(cfg, total_runs: int, points: int, steps: list[int] | None = None) -> list[str]:
+    """What ran: scenario, controller, preset, runs (the nominal one and the perturbed), steps
+    (``steps``: every grid point's sim.steps, when they differ; else ``cfg``'s)."""
     runs = int(_node(cfg, "mc.runs"))
     names = (_node(cfg, "scenario.name"), _node(cfg, "controller.name"), _node(cfg, "fidelity.name"))
     what = "{} · {} · fidelity={}".format(*names) if points == 1 else f"{points} grid points"
@@ -430,8 +442,11 @@ def header(cfg, total_runs: int, points: int) -> list[str]:
     per_point = f"run 0 nominal + {perturbed} perturbed (mc.runs={runs})" if points == 1 else \
         "each: run 0 nominal + mc.runs perturbed"
     text = (f"{what}: {total_runs} runs, {per_point}; start jitter {float(_node(cfg, 'mc.init_noise')):g} m std "
-            f"(mc.init_noise, mc.seed={int(_node(cfg, 'mc.seed'))}); at most {int(_node(cfg, 'sim.steps'))} steps "
-            f"({horizon_s(cfg):.2f} s)")
+            f"(mc.init_noise, mc.seed={int(_node(cfg, 'mc.seed'))}); ")
+    if steps and len(set(steps)) > 1:
+        text += f"at most {min(steps)} to {max(steps)} steps by grid point (sim.steps)"
+    else:
+        text += f"at most {int(_node(cfg, 'sim.steps'))} steps ({horizon_s(cfg):.2f} s)"
     if _node(cfg, "mc.shard") is not None:
         text += f"; shard {_node(cfg, 'mc.shard')}"
     return wrap(text)
@@ -484,7 +499,10 @@ def sweep_report(result) -> str:
     grid_keys = result.get("grid_keys", [])
     points = len(configs)
     labels = _node(configs[0][0], "scenario.paper_labels")
-    lines = header(configs[0][0], len(runs), points) + [""]
+    lines = header(configs[0][0], len(runs), points, [int(_node(cfg, "sim.steps")) for cfg, _ in configs])
+    notes = (keys_lib.derived_lines(result["points"], configs, grid_keys) if "points" in result else []) \
+        + keys_lib.ignored_lines(configs, grid_keys)
+    lines += notes + [""]
     if points == 1:
         lines += point_block(runs, summary.iloc[0], configs[0][0], labels)
     else:
