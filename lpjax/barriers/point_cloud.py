@@ -313,7 +313,8 @@ def most_urgent_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array
 
 
 def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array | None, mass: Array, gravity: Array,
-                   alpha0: Array, alpha1: Array, reciprocal: bool = False) -> tuple[Array, Array]:
+                   alpha0: Array, alpha1: Array, reciprocal: bool = False, braking_split: bool = False
+                   ) -> tuple[Array, Array]:
     """:func:`force_cbf_constraint` for each row: (A (m, 3), b (m,)) of A F + b >= 0.
 
     ``owner_velocities`` None (``cbf.neighbor_motion=none``): every point is treated as fixed, so
@@ -347,6 +348,19 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
     alpha0 h >= 0, so neither needs the other's acceleration, and neither brakes for the whole closing
     speed (with ``velocity`` both do, twice what the pair needs, and push each other sideways into
     the walls). Static rows keep the whole drift.
+
+    ``braking_split`` (static, ``cbf.neighbor_motion=reciprocal_braking``): the same pair condition split
+    otherwise -- each robot keeps the damping term of its own velocity and half of the rest,
+
+        (grad h / m) . F - grad h . g e3 + alpha1 grad h . v_i + (1/2) [u^T H u + alpha0 h] >= 0,
+
+    the two rows again adding up to the pair's condition (alpha1 grad h . (v_i - v_j) is alpha1 h'). Why:
+    with this split braking at rate alpha1, a_i = -alpha1 v_i, meets every row at once -- the robot rows
+    read (1/2) [u^T H u + alpha0 h], the static rows v^T H v + alpha0 h, both >= 0 while h >= 0 and H is
+    positive semidefinite (2 I, 2 n n^T) -- so a robot squeezed between neighbours, or pushed towards a
+    wall, always has a force that meets all its rows (the half split does not: circle_swap with 8 robots,
+    2,000 infeasible steps in 32 runs). When some h < 0 already the rows can conflict; the command then
+    brakes (:func:`lpjax.barriers.braking.braking_force` at rate alpha1).
     """
     grad = rows.gradient
     lf_h = row_rates(rows, velocity, owner_velocities)
@@ -358,9 +372,11 @@ def force_cbf_rows(rows: BarrierRows, velocity: Array, owner_velocities: Array |
         spread = jnp.einsum("oi,moij,oj->m", relative, rows.owner_moment, relative) - lf_h**2
         lf2_h = curvature - rows.kappa * spread
     drift = lf2_h + alpha1 * lf_h + alpha0 * rows.value
-    if reciprocal:  # a row of another robot keeps half the pair's drift (the owners: robots, then static)
+    if reciprocal or braking_split:  # a row of another robot keeps its share (the owners: robots, then static)
         robot_row = jnp.any(rows.owner_gradient[:, :-1] != 0, axis=(1, 2))
-        drift = jnp.where(robot_row, 0.5 * drift, drift)
+        # braking_split: the damping of its own velocity, half of the rest (braking at alpha1 meets it)
+        share = (0.5 * (lf2_h + alpha0 * rows.value) + alpha1 * (grad @ velocity)) if braking_split else 0.5 * drift
+        drift = jnp.where(robot_row, share, drift)
     normals = jnp.where(rows.valid[:, None], grad / mass, 0.0)
     offsets = jnp.where(rows.valid, drift - gravity * grad[:, 2], 1.0)
     return normals, offsets

@@ -68,8 +68,13 @@ ROW_BARRIERS = ("multi", "body")
 #: ``cbf.neighbor_motion``: the other robots' points fixed over the step (the paper's), moving at their
 #: velocity, or moving at their velocity with each robot of a pair taking half of the pair's condition
 #: (reciprocal; lpjax.barriers.point_cloud.force_cbf_rows), or fixed but with delta grown by how far the
-#: other robot comes towards this one in a control step (margin; neighbor_margin_rows).
-NEIGHBOR_MOTIONS = ("none", "velocity", "reciprocal", "margin")
+#: other robot comes towards this one in a control step (margin; neighbor_margin_rows), or reciprocal with the
+#: pair's condition split so that braking at rate alpha1 meets every row (reciprocal_braking).
+NEIGHBOR_MOTIONS = ("none", "velocity", "reciprocal", "margin", "reciprocal_braking")
+#: ``cbf.infeasible``: what a robot does when no force meets its rows -- the solver's least-violating
+#: candidate (least_violation), or the same rows with the braking split of reciprocal_braking, then braking
+#: (braking_split; cbf.neighbor_motion=reciprocal).
+INFEASIBLE = ("least_violation", "braking_split")
 #: ``cbf.softmin_hessian``: the soft-min row's Hessian -- each obstacle's own soft-min curvature without
 #: the transfer of weight between obstacles (default), or the exact one (lpjax.barriers.composite).
 SOFTMIN_CURVATURES = ("obstacle", "exact")
@@ -89,6 +94,9 @@ SAMPLING_MARGINS = ("none", "cover")
 #: ``liveness.hold``: the paper's per-step flag (none), or a flagged pair held until released by the
 #: angle or once it has passed (lpjax.liveness.hold).
 HOLDS = ("none", "angle", "passed")
+#: ``liveness.detour``: the reference velocity as the nominal controller has it (none), or turned to the
+#: right as a robot ahead comes near (right; lpjax.liveness.detour).
+DETOURS = ("none", "right")
 #: ``liveness.rule``: the pairwise rule (each robot the smallest factor of its flagged pairs, the paper's
 #: step as lpjax has it) and the k-robot set rule (lpjax.liveness.robot_set).
 RULES = ("pairwise", "set")

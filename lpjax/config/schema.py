@@ -30,8 +30,8 @@ from omegaconf import MISSING, OmegaConf
 # JAX-free, all of them (tests/config/test_layers.py, tests/test_architecture.py): the config layer's own
 # modules and the families' numpy geometry
 from lpjax.config.choices import (
-    BARRIERS, DERIVATIVES, DTYPES, HESSIANS, HOLDS, METHODS, MULTI_COUNTS, MULTI_ORDERS, NEAREST_SEARCHES,
-    NEIGHBOR_MOTIONS, ORDERS, PERTURBATIONS, PLANTS, REFERENCE_TRAJECTORIES, ROW_BARRIERS, RULES, SAMPLING_MARGINS,
+    BARRIERS, DERIVATIVES, DETOURS, DTYPES, HESSIANS, HOLDS, INFEASIBLE, METHODS, MULTI_COUNTS, MULTI_ORDERS,
+    NEAREST_SEARCHES, NEIGHBOR_MOTIONS, ORDERS, PERTURBATIONS, PLANTS, REFERENCE_TRAJECTORIES, ROW_BARRIERS, RULES, SAMPLING_MARGINS,
     SENSORS, SOFTMIN_CURVATURES, YIELDING_ROBOTS,
 )
 from lpjax.config.derived import HorizonError, horizon_steps, threshold_from_zeta
@@ -387,7 +387,7 @@ class Cbf:
                                    "gradients cancel); exact: the log-sum-exp's own")
     multi_count: int = key(2, ge=min(MULTI_COUNTS), le=max(MULTI_COUNTS),
                            doc="rows of cbf.barrier=multi, body or braking: the m nearest obstacles (static)")
-    robot_rows: int = key(0, ge=0, le=max(MULTI_COUNTS),
+    robot_rows: int = key(0, ge=0, le=15,
                           doc="cbf.barrier=multi or body (static): 0: the other robots share the multi_count rows "
                               "with the static obstacles; R > 0: multi_count rows for the static obstacles and R "
                               "more, one per other robot of least clearance (the exact sensor only)")
@@ -402,12 +402,17 @@ class Cbf:
                                doc="cbf.barrier=multi (static): none: delta from the sampled points (the paper's); "
                                    "cover: each sphere's row keeps delta from the sphere between its samples, "
                                    "delta_s^2 = delta^2 + 2 R (R + delta) (1 - c) (lpjax.barriers.composite.cover_delta)")
+    infeasible: str = key("least_violation", choices=INFEASIBLE,
+                          doc="when no force meets the rows (static): least_violation: the QP's least-violating "
+                              "candidate; braking_split: with cbf.neighbor_motion=reciprocal, the rows again with "
+                              "reciprocal_braking's split (met by braking while every h >= 0), else braking")
     neighbor_motion: str = key("none", choices=NEIGHBOR_MOTIONS,
                                doc="none: the other robots' points fixed over the step (the paper's); velocity: "
                                    "they move at their robot's velocity, h' = 2 (q - p).(v_i - v_j); reciprocal: "
                                    "that, each robot of a pair keeping half the pair's condition; margin: fixed, "
                                    "delta grown by max(0, v_j.n) control_dt, the other robot's approach over a "
-                                   "step (static)")
+                                   "step; reciprocal_braking: reciprocal, each robot keeping the damping of its "
+                                   "own velocity and half the rest, so braking at alpha1 meets every row (static)")
 
 
 @dataclass
@@ -433,6 +438,14 @@ class Liveness:
     release_distance: float = key(math.inf, gt=0, infinite=True, dynamic=True,
                                   doc="[m] liveness.hold=passed also releases beyond it (.inf: never by "
                                       "distance)")
+    detour: str = key("none", choices=DETOURS,
+                      doc="none: the nominal's reference velocity (the paper's); right: turned clockwise by up "
+                          "to liveness.detour_angle as a robot ahead comes within liveness.detour_distance, the "
+                          "same way for every robot (lpjax.liveness.detour; static)")
+    detour_angle: float = key(0.8, ge=0, le=math.pi / 2, dynamic=True,
+                              doc="[rad] liveness.detour=right: the largest turn, with a robot ahead and touching")
+    detour_distance: float = key(1.0, gt=0, dynamic=True,
+                                 doc="[m] liveness.detour=right: robots farther than this do not turn the reference")
     rule: str = key("pairwise", choices=RULES,
                     doc="how the flagged pairs' speeds change (static; docs/liveness.md): pairwise: each "
                         "flagged pair projected on its two-cone set, each robot the smallest factor of its "
@@ -860,10 +873,14 @@ def check_rules(data: dict) -> None:
     if cbf["in_plane"] and not data["fidelity"]["planar_clamp"]:
         raise ConfigError(error_line("cbf.in_plane", True, "false with fidelity.planar_clamp=false (the plane is the "
                                      "clamp's)"))
+    if cbf["infeasible"] != "least_violation" and cbf["neighbor_motion"] != "reciprocal":
+        raise ConfigError(error_line("cbf.infeasible", cbf["infeasible"], "least_violation with "
+                                     f"cbf.neighbor_motion={cbf['neighbor_motion']} (the braking split re-splits "
+                                     "reciprocal rows)"))
     if cbf["barrier"] == "braking" and cbf["neighbor_motion"] != "reciprocal":
         raise ConfigError(error_line("cbf.neighbor_motion", cbf["neighbor_motion"], "reciprocal with "
                                      "cbf.barrier=braking (its robot rows split each pair's condition in halves)"))
-    if cbf["neighbor_motion"] in ("reciprocal", "margin") and cbf["barrier"] == "softmin":
+    if cbf["neighbor_motion"] in ("reciprocal", "margin", "reciprocal_braking") and cbf["barrier"] == "softmin":
         raise ConfigError(error_line("cbf.neighbor_motion", cbf["neighbor_motion"], "none or velocity with "
                                      "cbf.barrier=softmin (a soft-min row mixes owners; reciprocal and margin act on "
                                      "one robot's row)"))

@@ -27,6 +27,7 @@ from jax import Array
 from lpjax.barriers import braking as braking_lib
 from lpjax.barriers import point_cloud as barrier_lib
 from lpjax.barriers.composite import MULTI_EXTRA_SPHERES, concatenate_rows, slice_rows
+from lpjax.liveness import detour as detour_lib
 from lpjax.liveness import hold as liveness_hold
 from lpjax.liveness import robot_set as liveness_set
 from lpjax.controllers.base import Command, Controller, Plan, RobotView, StepView, no_carry
@@ -60,15 +61,21 @@ class LivenessDecision(NamedTuple):
 
 
 def nominal_force_command(robot, state: QuadState, speed_factor, reference_time, stale_start, scenario: Scenario,
-                            params: SimParams, config: SimConfig) -> Array:
+                            params: SimParams, config: SimConfig, positions=None, present=None) -> Array:
     """LivePoint's nominal force (3,) [N]: LQR tracking of the configured reference
-    (``fidelity.reference_trajectory``), its speed scaled by the liveness factor."""
+    (``fidelity.reference_trajectory``), its speed scaled by the liveness factor; with
+    ``liveness.detour=right`` the goal-velocity reference turned right around robots ahead
+    (:mod:`lpjax.liveness.detour`; ``positions`` (k, 3), ``present`` (k,): where the robot sees the others)."""
     goal = scenario.goals[robot]
     if config.fidelity.reference_trajectory == "goal_velocity":
         reference_position = state.position
         reference_velocity = goal_velocity_reference(
             state.position, goal, params.nominal.preferred_speed * speed_factor, params.nominal.taper_distance
         )
+        if config.liveness.detour == "right" and positions is not None:
+            angle = detour_lib.detour_angle(robot, state.position, reference_velocity, positions, present,
+                                            params.liveness.detour_distance, params.liveness.detour_angle)
+            reference_velocity = detour_lib.turn_right(reference_velocity, angle)
         reference_acceleration = jnp.zeros_like(state.position)
     else:
         reference_position, reference_velocity, reference_acceleration = rebuilt_cosine_reference(
@@ -270,7 +277,8 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
         seen = seen._replace(barrier=barrier_lib.barrier_in_plane(seen.barrier),
                              rows=None if seen.rows is None else barrier_lib.rows_in_plane(seen.rows))
     force_nominal = nominal_force_command(view.robot, view.state, plan.data.speed_factor[view.robot], view.clock,
-                                          view.previous_position, scenario, params, config)
+                                          view.previous_position, scenario, params, config, view.positions,
+                                          view.present)
     if config.cbf.barrier == "braking":  # first-order rows on the stopping segments (lpjax.barriers.braking)
         rows = braking_lib.braking_rows(view.robot, view.state.position, view.state.velocity, view.positions,
                                         view.velocities, view.present, scenario, params.cbf.delta,
@@ -302,12 +310,26 @@ def command(view: RobotView, seen: Perception, plan: Plan, carry, scenario: Scen
         rows = concatenate_rows(ranked, slice_rows(rows, candidates, candidates + config.cbf.robot_rows))
     normals, offsets = barrier_lib.force_cbf_rows(rows, view.state.velocity, owner_velocities, plant.mass,
                                                   plant.gravity, params.cbf.alpha0, params.cbf.alpha1,
-                                                  reciprocal=config.cbf.neighbor_motion == "reciprocal")
+                                                  reciprocal=config.cbf.neighbor_motion == "reciprocal",
+                                                  braking_split=config.cbf.neighbor_motion == "reciprocal_braking")
     if normals.shape[0] == 1:
         qp = solve_halfspace_qp(force_nominal, normals[0], offsets[0])
     else:
         qp = solve_active_set_qp(force_nominal, normals, offsets)
-    return Command(qp.solution, qp.active, qp.feasible, carry)
+    force, feasible = qp.solution, qp.feasible
+    if config.cbf.infeasible == "braking_split" and config.cbf.neighbor_motion == "reciprocal":
+        # rows in conflict: the same rows with the braking split, which braking meets while every h >= 0
+        split_normals, split_offsets = barrier_lib.force_cbf_rows(
+            rows, view.state.velocity, owner_velocities, plant.mass, plant.gravity, params.cbf.alpha0,
+            params.cbf.alpha1, braking_split=True)
+        split = solve_active_set_qp(force_nominal, split_normals, split_offsets)
+        force = jnp.where(feasible, force, split.solution)
+        feasible = feasible | split.feasible
+    if config.cbf.neighbor_motion == "reciprocal_braking" or config.cbf.infeasible == "braking_split":
+        # rows in conflict (some h < 0): brake at alpha1, which lowers no h
+        braking = braking_lib.braking_force(view.state.velocity, params.cbf.alpha1, plant.mass, plant.gravity)
+        force = jnp.where(feasible, force, braking)
+    return Command(force, qp.active, feasible, carry)
 
 
 def substep_filter(view: RobotView, plan: Plan, params: SimParams, config: SimConfig):

@@ -88,6 +88,7 @@ class CbfConfig:
     multi_order: str = "distance"
     in_plane: bool = False
     sampling_margin: str = "none"
+    infeasible: str = "least_violation"
     neighbor_motion: str = "none"
 
 
@@ -97,6 +98,7 @@ class LivenessConfig:
     k-robot set, :mod:`lpjax.liveness.robot_set`)."""
 
     hold: str = "none"
+    detour: str = "none"
     rule: str = "pairwise"
 
 
@@ -195,21 +197,22 @@ class SimStepParams(NamedTuple):
 
 class CbfParams(NamedTuple):
     """``cbf.*``'s dynamic keys: delta [m], the safety distance; alpha0 [1/s^2] and alpha1 [1/s], the
-    CBF gains; softmin_kappa [1/m^2], the soft-min barrier's sharpness (``cbf.barrier=softmin``);
-    braking_rate [1/s], the stopping segment's beta (``cbf.barrier=braking``)."""
+    CBF gains; braking_rate [1/s], the stopping segment's beta (``cbf.barrier=braking``); softmin_kappa
+    [1/m^2], the soft-min barrier's sharpness (``cbf.barrier=softmin``)."""
 
     delta: Array
     alpha0: Array
     alpha1: Array
-    softmin_kappa: Array
     braking_rate: Array
+    softmin_kappa: Array
 
 
 class LivenessParams(NamedTuple):
     """``liveness.*``'s dynamic keys: zeta, the required speed ratio (>= 1); thresh [rad], the flagging
     threshold on the liveness angle; epsilon [m^2/s], the liveness angle's epsilon; speed_floor [m/s]:
     below it a robot's speed is not scaled; release_thresh [rad] and release_distance [m]: the release
-    rules of ``liveness.hold`` (``angle``, ``passed``; :mod:`lpjax.liveness.hold`)."""
+    rules of ``liveness.hold`` (``angle``, ``passed``; :mod:`lpjax.liveness.hold`); detour_angle [rad] and
+    detour_distance [m]: ``liveness.detour=right``'s (:mod:`lpjax.liveness.detour`)."""
 
     zeta: Array
     thresh: Array
@@ -217,6 +220,8 @@ class LivenessParams(NamedTuple):
     speed_floor: Array
     release_thresh: Array
     release_distance: Array
+    detour_angle: Array
+    detour_distance: Array
 
 
 class NominalParams(NamedTuple):

@@ -780,7 +780,7 @@ def test_config_keys_reach_the_simulator():
     ("cbf.barrier=softmn", r"^cbf.barrier='softmn': must be one of \[nearest, softmin, multi, body, braking\] \(did you mean softmin\?\)$"),
     ("cbf.multi_count=9", r"^cbf.multi_count=9: must be an integer in \[2, 8\]$"),
     ("cbf.softmin_kappa=0", r"^cbf.softmin_kappa=0: must be a finite number > 0$"),
-    ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity, reciprocal, margin\]"),
+    ("cbf.neighbor_motion=relative", r"^cbf.neighbor_motion='relative': must be one of \[none, velocity, reciprocal, margin, reciprocal_braking\]"),
     ("cbf.softmin_hessian=plane", r"^cbf.softmin_hessian='plane': must be one of \[obstacle, exact\]"),
     ("cbf.multi_order=nearest", r"^cbf.multi_order='nearest': must be one of \[distance, urgency\]"),
     ("cbf.sampling_margin=exact", r"^cbf.sampling_margin='exact': must be one of \[none, cover\]"),
@@ -894,15 +894,37 @@ goal = st.tuples(st.floats(-1.3, 1.6), st.floats(0.0, 4.5))
 def test_h_stays_nonnegative_over_a_step_with_a_speed_margin(forest, barrier, index, bearing, extra, speed, heading,
                                                              target):
     """From a start whose margin (in the barrier's own terms: the soft-min is below the nearest-point
-    h) covers one step at its speed, the nearest-point h and the barrier's own h stay >= 0 at every
-    RK4 sub-step of the step."""
+    h) covers one step at its speed, the nearest-point h stays >= 0 at every RK4 sub-step of the step,
+    and so does the barrier's own h for multi (the soft-min's own h does not:
+    test_the_softmin_own_margin_is_not_a_distance)."""
+    position, h, own, gap = one_step_from_margin(forest, barrier, index, bearing, extra, speed, heading, target)
+    assert float(jnp.min(h)) >= 0.0, (float(jnp.min(h)), gap)
+    if barrier == "multi":
+        assert float(jnp.min(own)) >= 0.0, (float(jnp.min(own)), gap)
+
+
+def one_step_from_margin(forest, barrier, index, bearing, extra, speed, heading, target):
+    """One control step from near sphere ``index`` with a margin of one step at ``speed`` (assumed, in
+    the barrier's own terms): (start, nearest-point h, own h over the sub-steps, the clearance margin)."""
     margin = speed * forest["dt"] + 1e-3
     position, gap = near_sphere(forest, index, bearing, margin + extra + 0.03 * (barrier == "softmin"))
     assume(min(gap, own_gap(forest, barrier, position)) >= margin)
     velocity = speed * jnp.array([math.cos(heading), math.sin(heading), 0.0])
     _, (h, own) = forest["program"](barrier, 1)(rest_state(position)._replace(velocity=velocity),
                                                 jnp.array([*target, 0.0]))
-    assert float(jnp.min(h)) >= 0.0 and float(jnp.min(own)) >= 0.0, (float(jnp.min(h)), float(jnp.min(own)), gap)
+    return position, h, own, gap
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured (hypothesis, 2026-12-22): between spheres 0 and 1, heading to sphere 1 at 0.5 m/s, 24 mm beyond "
+    "delta from the nearest sample and 11.4 mm in the soft-min's own terms (a step at 0.5 m/s: 10 mm, +1 mm), "
+    "the soft-min's own h reaches -6.6e-6 m^2 within the step while the nearest-point h stays at 0.0031 m^2. sqrt(h_softmin + delta^2) is not a "
+    "distance: between two spheres of near-equal weight its gradient exceeds 1, so a margin in its terms "
+    "does not cover a step at the robot's speed. The soft-min's guarantee is on the nearest-point h only."))
+def test_the_softmin_own_margin_is_not_a_distance(forest):
+    _, h, own, _ = one_step_from_margin(forest, "softmin", 0, 0.0, 0.23534849905713498, 0.5, 0.0, (0.0, 0.0))
+    assert float(jnp.min(h)) >= 0.0
+    assert float(jnp.min(own)) >= 0.0
 
 
 def test_multi_passes_the_pinned_nearest_point_switch_counterexample(forest):
@@ -1073,3 +1095,77 @@ def test_stopping_segment_barrier_against_a_dense_sampling_of_the_segment():
     s = np.linspace(0, 1, 20001)
     dense = np.min(np.sum((dp[:, None] + s[None, :, None] * dv[:, None] / 2.0) ** 2, axis=-1), axis=1) - 0.04
     np.testing.assert_allclose(np.asarray(b.value), dense, atol=1e-6)
+
+
+@pytest.mark.parametrize("surface", ["samples", "body"])
+def test_braking_split_rows_are_met_by_braking_and_add_up_to_the_pair_condition(surface):
+    """cbf.neighbor_motion=reciprocal_braking: (1) with every h >= 0, braking at alpha1 (F = m (-alpha1 v + g e3))
+    meets every row, robots' and static; (2) for two robots on each other's bodies the two rows add up to the
+    pair's condition on the relative acceleration, grad h . (a_i - a_j) + u^T H u + alpha1 h' + alpha0 h >= 0,
+    exactly as the half split's rows do (so the split changes who does what, not what the pair keeps)."""
+    rng = np.random.default_rng(21)
+    mass, gravity, a0, a1 = 0.9, 9.81, 4.0, 4.0
+    e3 = np.array([0.0, 0.0, 1.0])
+    checked = 0
+    for _ in range(40):
+        scenario, positions = random_scene(rng, spheres=4, robots=3, budget=800)
+        k = positions.shape[0]
+        velocities = jnp.asarray(rng.normal(size=(k, 3)) * np.array([1, 1, 0]))
+        owners = jnp.concatenate([velocities, jnp.zeros((1, 3))])
+        rows = cb.multi_rows(0, positions[0], positions, jnp.ones(k, bool), scenario, 0.1, 0.1, 4, "plane",
+                             surface=surface)
+        valid = np.asarray(rows.valid)
+        normals, offsets = barrier_lib.force_cbf_rows(rows, velocities[0], owners, mass, gravity, a0, a1,
+                                                      braking_split=True)
+        if np.all(np.asarray(rows.value)[valid] >= 0):
+            checked += 1
+            braking = mass * (-a1 * np.asarray(velocities[0]) + gravity * e3)
+            slack = (np.asarray(normals) @ braking + np.asarray(offsets))[valid]
+            assert np.all(slack >= -1e-9 * (1 + np.abs(np.asarray(offsets)[valid])))
+    assert checked > 10
+    # (2): two robots alone, on each other's bodies
+    scenario = make_scenario([[0.0, 0.0], [0.5, 0.1]], [[1.0, 0.0], [-1.0, 0.0]], [], 0.25, dtype=jnp.float64)
+    for _ in range(20):
+        positions = jnp.asarray(np.concatenate([rng.uniform(-0.5, 0.5, (2, 2)), np.zeros((2, 1))], axis=1))
+        velocities = jnp.asarray(rng.normal(size=(2, 3)) * np.array([1, 1, 0]))
+        owners = jnp.concatenate([velocities, jnp.zeros((1, 3))])
+        accelerations = rng.normal(size=(2, 3)) * np.array([1, 1, 0])
+        total = {}
+        for split in ("reciprocal", "braking_split"):
+            total[split] = 0.0
+            for i in (0, 1):
+                rows = cb.multi_rows(i, positions[i], positions, jnp.ones(2, bool), scenario, 0.1, 0.1, 2, "plane",
+                                     surface="body")
+                n, b = barrier_lib.force_cbf_rows(rows, velocities[i], owners, mass, gravity, a0, a1,
+                                                  reciprocal=split == "reciprocal",
+                                                  braking_split=split == "braking_split")
+                force = mass * (accelerations[i] + gravity * e3)
+                total[split] += float(np.asarray(n)[0] @ force + np.asarray(b)[0])
+        dp, dv = np.asarray(positions[0] - positions[1]), np.asarray(velocities[0] - velocities[1])
+        pair = (2 * dp @ (accelerations[0] - accelerations[1]) + 2 * dv @ dv + a1 * 2 * dp @ dv
+                + a0 * (dp @ dp - 0.2**2))
+        np.testing.assert_allclose(total["reciprocal"], pair, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(total["braking_split"], pair, rtol=1e-10, atol=1e-10)
+
+
+def test_a_squeezed_robot_falls_back_on_the_braking_split():
+    """A robot between two neighbours closing from opposite sides: the half split's two rows ask for
+    acceleration both ways (the QP is infeasible), the braking split's are met (cbf.infeasible=braking_split)."""
+    from lpjax.solvers.active_set import solve_active_set_qp as solve
+
+    mass, gravity, a0, a1 = 0.92, 9.81, 4.0, 4.0
+    scenario = make_scenario([[0.0, 0.0], [0.3, 0.0], [-0.3, 0.0]], [[0.0, 1.0], [-1.0, 0.0], [1.0, 0.0]], [], 0.25,
+                             dtype=jnp.float64)
+    positions = jnp.asarray([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [-0.3, 0.0, 0.0]])
+    velocities = jnp.asarray([[0.0, 0.0, 0.0], [-0.8, 0.0, 0.0], [0.8, 0.0, 0.0]])
+    owners = jnp.concatenate([velocities, jnp.zeros((1, 3))])
+    rows = cb.multi_rows(0, positions[0], positions, jnp.ones(3, bool), scenario, 0.12, 0.1, 2, "plane",
+                         surface="body")
+    assert np.all(np.asarray(rows.value) > 0)
+    nominal = jnp.asarray([0.0, 0.3, mass * gravity])
+    half = solve(nominal, *barrier_lib.force_cbf_rows(rows, velocities[0], owners, mass, gravity, a0, a1,
+                                                      reciprocal=True))
+    split = solve(nominal, *barrier_lib.force_cbf_rows(rows, velocities[0], owners, mass, gravity, a0, a1,
+                                                       braking_split=True))
+    assert not bool(half.feasible)
+    assert bool(split.feasible)

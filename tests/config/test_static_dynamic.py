@@ -33,6 +33,7 @@ CASES = {
     "cbf.multi_order": (["cbf.barrier=multi"], "urgency"),
     "cbf.sampling_margin": (["cbf.barrier=multi"], "cover"),
     "cbf.robot_rows": (["cbf.barrier=body"], "2"),
+    "cbf.infeasible": (["cbf.neighbor_motion=reciprocal"], "braking_split"),
     "liveness.thresh": ([], "0.3"),
     "sim.steps": ([], "7"),  # (its default follows the scenario: the schema alone cannot resolve it)
     "liveness.release_thresh": ([], "1.0"),
