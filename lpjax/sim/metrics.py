@@ -17,6 +17,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from lpjax.dynamics.geometry import NO_DISTANCE  # noqa: F401 (the metrics' empty minimum; re-exported)
+from lpjax.sim.contact import ContactRecord, ContactStep, initial_contact, update_contact
 
 RUNNING, SUCCESS, COLLISION, DEADLOCK, NUMERICAL_FAILURE, PLANNING_FAILURE = 0, 1, 2, 3, 4, 5
 STATUS_NAMES = ("running", "success", "collision", "deadlock", "numerical_failure", "planning_failure")
@@ -42,6 +43,8 @@ class RunMetrics(NamedTuple):
     positions at the control steps); straight_distance [m]: |goal - start|; arrival_offset [m]: its
     distance to the goal when it arrived (0 before); region_entry_step, region_last_step: the first and
     the last control step at whose end it was in the constrained region (-1: never).
+
+    ``contact``: the run's first contact as measured where it happened (:class:`lpjax.sim.contact.ContactRecord`).
     """
 
     status: Array
@@ -70,6 +73,7 @@ class RunMetrics(NamedTuple):
     arrival_offset: Array
     region_entry_step: Array
     region_last_step: Array
+    contact: ContactRecord
 
 
 def initial_metrics(num_robots: int, dtype, straight_distance: Array | None = None,
@@ -106,6 +110,7 @@ def initial_metrics(num_robots: int, dtype, straight_distance: Array | None = No
         arrival_offset=zeros_f,
         region_entry_step=never,
         region_last_step=never,
+        contact=initial_contact(num_robots, dtype),
     )
 
 
@@ -148,12 +153,14 @@ def update_robot_metrics(metrics: RunMetrics, step: Array, displacement: Array, 
 class RobotDiagnostics(NamedTuple):
     """What one robot's turn produced for the metrics (a step's stacks them, leading axis k): barrier
     value h [m^2] (the true scene's, whatever the sensor gave the controller), clearance to the static
-    obstacles [m], whether the method's constraint was active / feasible (bool)."""
+    obstacles [m], whether the method's constraint was active / feasible (bool), the commanded force
+    (3,) [N]."""
 
     barrier_value: Array
     static_clearance: Array
     constraint_active: Array
     constraint_feasible: Array
+    force: Array
 
 
 class StepScore(NamedTuple):
@@ -167,7 +174,8 @@ class StepScore(NamedTuple):
     centre distances of the pairs of robots present (:data:`NO_DISTANCE` elsewhere); ``robot_collision``,
     ``obstacle_collision`` () (not yet masked by ``running``); ``robot_collided`` (k,), each robot of a
     colliding pair and each body into the static cloud (not yet masked); ``speed`` (k,) [m/s],
-    ``in_region`` (k,) (in the constrained region), ``displacement`` (k,) [m], its move over the step.
+    ``in_region`` (k,) (in the constrained region), ``displacement`` (k,) [m], its move over the step;
+    ``contact``: the step's :class:`lpjax.sim.contact.ContactStep` (tracking gaps, contact partners).
     """
 
     step: Array
@@ -187,6 +195,7 @@ class StepScore(NamedTuple):
     speed: Array
     in_region: Array
     displacement: Array
+    contact: ContactStep
 
 
 def update_step_metrics(metrics: RunMetrics, score: StepScore, diagnostics: RobotDiagnostics, activated: Array,
@@ -232,6 +241,9 @@ def update_step_metrics(metrics: RunMetrics, score: StepScore, diagnostics: Robo
         qp_infeasible_steps=metrics.qp_infeasible_steps
         + jnp.any(controlled & ~diagnostics.constraint_feasible).astype(jnp.int32),
         steps_run=metrics.steps_run + running.astype(jnp.int32),
+        contact=update_contact(metrics.contact, score.step, score.contact, diagnostics.barrier_value,
+                               diagnostics.constraint_feasible, diagnostics.constraint_active, controlled,
+                               score.robot_collided & running, first_collision),
     )
 
 

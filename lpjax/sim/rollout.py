@@ -78,7 +78,7 @@ def control_step(carry: RolloutCarry, scenario: Scenario, params: SimParams, con
     context = stages.step_context(carry, params, config, inputs)
     plan = stages.plan(carry, context, scenario, params, config)
     turns = stages.order(carry, plan, context, scenario, params, config)
-    scored = stages.score(carry, turns, context, scenario, params)
+    scored = stages.score(carry, turns, context, scenario, params, config)
     with jax.named_scope("metrics"):
         metrics = metrics_lib.update_step_metrics(carry.metrics, scored, turns.diagnostics, plan.activated,
                                                   params.sim.control_dt, config.fidelity.stop_at_collision)

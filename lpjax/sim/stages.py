@@ -18,7 +18,7 @@ op names, shows each scope):
       filter), a scripted robot then taking its recorded state;
 
 3. **score** (:func:`score`): arrival, collisions (robot-robot and body-obstacle), numerical faults,
-   and what the metrics measure (:class:`lpjax.sim.metrics.StepScore`; the metrics' update is
+   the contact measurements (:mod:`lpjax.sim.contact`), and what the metrics measure (:class:`lpjax.sim.metrics.StepScore`; the metrics' update is
    :func:`lpjax.sim.metrics.update_step_metrics`).
 
 What every stage reads about the step -- who is present, moving and controlled, who flies (with
@@ -43,6 +43,7 @@ from lpjax.dynamics.tracking import force_tracking
 from lpjax.scenarios.scene import Scenario
 from lpjax.sensing import perception
 from lpjax.sensing import sensors as sensors_lib
+from lpjax.sim import contact as contact_lib
 from lpjax.sim import metrics as metrics_lib
 from lpjax.sim import relax as relax_lib
 from lpjax.sim.metrics import RobotDiagnostics, StepScore
@@ -286,7 +287,7 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
     # the metrics score the true scene's h, whatever the sensor gave the controller
     scored = seen.barrier.value if seen.scored_value is None else seen.scored_value
     diagnostics = RobotDiagnostics(scored, seen.static_clearance, commanded.constraint_active,
-                                   commanded.constraint_feasible)
+                                   commanded.constraint_feasible, commanded.force)
     return plant_input, diagnostics, commanded.carry
 
 
@@ -330,14 +331,15 @@ def order(carry: RolloutCarry, plan: Plan, context: StepContext, scenario: Scena
 
         dtype = carry.states.position.dtype
         no_diagnostics = RobotDiagnostics(jnp.zeros((k,), dtype), jnp.zeros((k,), dtype), jnp.zeros((k,), bool),
-                                          jnp.ones((k,), bool))
+                                          jnp.ones((k,), bool), jnp.zeros((k, 3), dtype))
         start = Turn(carry.states, no_diagnostics, jnp.ones((k,), bool), carry.controller)
         return jax.lax.fori_loop(0, k, body, start)
 
 
 def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scenario,
-          params: SimParams) -> StepScore:
-    """Stage 3: arrival, collisions, faults and the metrics' measurements of the step's end states."""
+          params: SimParams, config: SimConfig) -> StepScore:
+    """Stage 3: arrival, collisions, faults and the metrics' measurements of the step's end states
+    (with the contact measurements of :mod:`lpjax.sim.contact`)."""
     with jax.named_scope("score"):
         k = carry.arrived.shape[0]
         states, running = turns.state, context.running
@@ -364,6 +366,12 @@ def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scen
         speed = jnp.linalg.norm(states.velocity, axis=-1)
         in_region = metrics_lib.in_box(states.position, scenario.region_lower, scenario.region_upper)
         displacement = safe_norm(states.position - carry.states.position)
+        plant = params.plant
+        in_contact = in_pair_collision | in_pair_collision.T
+        measured = contact_lib.contact_step(carry.states.position, states.position, carry.states.velocity,
+                                            states.velocity, turns.diagnostics.force, in_contact,
+                                            plant.acceleration_divisor, plant.mass, plant.gravity,
+                                            params.sim.control_dt, config.fidelity.planar_clamp)
         return StepScore(carry.step, running, context.planning_failed, moving, controlled, context.replayed,
                          non_finite, goal_distance, newly_arrived, arrived, pair_distance, robot_collision,
-                         obstacle_collision, robot_collided, speed, in_region, displacement)
+                         obstacle_collision, robot_collided, speed, in_region, displacement, measured)

@@ -267,6 +267,18 @@ def _collision_notes(collided, cfg) -> list[str]:
     return [" ".join(notes)] if notes else []
 
 
+def _contact_causes(collided) -> list[str]:
+    """The first contacts' causes by lpjax.sim.contact's rule, most frequent first (none for tables
+    written before the contact columns)."""
+    if "contact_cause" not in collided:
+        return []
+    counts = collided.contact_cause[collided.contact_cause != "none"].value_counts()
+    if not len(counts):
+        return []
+    items = ", ".join(f"{cause} {count}" for cause, count in counts.items())
+    return [f"First contacts by cause (lpjax.sim.contact's rule; docs/barriers.md): {items}."]
+
+
 def _timeouts(frame, deadlocked, cfg) -> str:
     """Why runs timed out: a horizon too short for the straight line, or robots kept apart."""
     steps = int(_node(cfg, "sim.steps"))
@@ -303,6 +315,7 @@ def explain(frame, cfg) -> list[str]:
         paragraphs.append(_robot_contacts(ends.robot, cfg, cbf, liveness_step, liveness_on))
     if len(ends.collided):
         paragraphs += _collision_notes(ends.collided, cfg)
+        paragraphs += _contact_causes(ends.collided)
     if len(ends.deadlocked):
         paragraphs.append(_timeouts(frame, ends.deadlocked, cfg))
     if liveness_on and "liveness_activations" in frame:

@@ -14,7 +14,8 @@ order) ``arrival_time_<i>`` [s, physical], ``arrival_clock_<i>`` [s, the paper's
 ``region_speed_<i>``, ``region_dspeed_<i>`` [m/s] (empty when never measured), then
 ``min_robot_distance``, ``min_obstacle_clearance`` [m], ``h_negative_steps``,
 ``liveness_activations``, ``qp_infeasible_steps``, ``steps_run`` (control steps simulated while the
-run was running), then the many-robot columns of :func:`robot_rows` (docs/scenarios.md). Every float
+run was running), then the many-robot columns of :func:`robot_rows` (docs/scenarios.md), then the
+first contact's ``contact_*`` columns and its ``contact_cause`` (:func:`contact_rows`; docs/barriers.md). Every float
 column is float64, whatever ``sim.dtype``.
 """
 
@@ -29,6 +30,7 @@ import numpy as np
 import pandas as pd
 
 from lpjax.config.derived import DERIVED_KEYS
+from lpjax.sim.contact import contact_cause
 from lpjax.sim.metrics import NO_DISTANCE, STATUS_NAMES, RunMetrics
 from lpjax.sweep.report import robot_names
 from lpjax.sweep.store import atomic_write  # noqa: F401 (re-exported)
@@ -75,7 +77,33 @@ def run_rows(metrics: RunMetrics, control_dt: np.ndarray) -> pd.DataFrame:
     for name in ("h_negative_steps", "liveness_activations", "qp_infeasible_steps", "steps_run"):
         rows[name] = np.asarray(getattr(m, name))
     rows.update(robot_rows(m, control_dt))
+    rows.update(contact_rows(m.contact))
     return pd.DataFrame(rows)
+
+
+def contact_rows(record) -> dict:
+    """The ``contact_*`` columns of a batch of :class:`lpjax.sim.contact.ContactRecord` (leading axis B):
+    ``contact_robot`` (-1: no contact), ``contact_partner`` (the touched robot; -1: a static obstacle or
+    none), ``contact_feasible``, ``contact_active`` (the QP at the contact step), ``contact_infeasible_age``
+    (steps since the robot's last infeasible QP; -1: never), ``contact_breach_steps`` (steps in a row with h
+    < 0 at their start, up to the contact step; 0: h >= 0 when it began), ``contact_tracking_gap`` [m/s^2], ``contact_partner_approach``, ``contact_own_approach``
+    [m] and ``contact_cause`` (:func:`lpjax.sim.contact.contact_cause`; ``none`` without a contact)."""
+    robot = np.asarray(record.robot, np.int64)
+    contacted = robot >= 0
+    partner = np.where(contacted, np.asarray(record.partner, np.int64), -1)
+    floats = {name: np.where(contacted, np.asarray(getattr(record, name)).astype(np.float64), np.nan)
+              for name in ("tracking_gap", "partner_approach", "own_approach")}
+    return {
+        "contact_robot": robot,
+        "contact_partner": partner,
+        "contact_feasible": np.asarray(record.feasible, bool) & contacted,
+        "contact_active": np.asarray(record.active, bool) & contacted,
+        "contact_infeasible_age": np.where(contacted, np.asarray(record.infeasible_age, np.int64), -1),
+        "contact_breach_steps": np.where(contacted, np.asarray(record.breach_steps, np.int64), -1),
+        **{f"contact_{name}": value for name, value in floats.items()},
+        "contact_cause": contact_cause(robot, partner, record.infeasible_age, floats["tracking_gap"],
+                                       floats["partner_approach"], record.breach_steps),
+    }
 
 
 def robot_rows(metrics: RunMetrics, control_dt: np.ndarray) -> dict:

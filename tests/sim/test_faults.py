@@ -63,8 +63,8 @@ def test_fault_in_one_run_leaves_the_others_bit_identical(batch, inject):
                                                            config)[0])
     assert int(out.status[FAULTY]) == metrics_lib.NUMERICAL_FAILURE
     others = np.arange(BATCH) != FAULTY
-    for name, got, want in zip(out._fields, out, clean):
-        np.testing.assert_array_equal(got[others], want[others], err_msg=name)  # NaN == NaN here
+    for (path, got), want in zip(jax.tree_util.tree_leaves_with_path(out), jax.tree.leaves(clean)):
+        np.testing.assert_array_equal(got[others], want[others], err_msg=jax.tree_util.keystr(path))  # NaN == NaN
     assert np.all(clean.status != metrics_lib.NUMERICAL_FAILURE)
 
     # the step: the recorded run is running before event_step and failed from it on; its state is

@@ -50,8 +50,8 @@ def test_run_alone_equals_run_inside_a_batch():
     alone = [run_batch(cfg, 1, 1, first=i) for i in (3, 7)]
     batch = run_batch(cfg, 24, 24)
     for m, i in zip(alone, (3, 7)):
-        for name, value in m._asdict().items():
-            np.testing.assert_array_equal(value[0], getattr(batch, name)[i], err_msg=name)
+        for (path, value), other in zip(jax.tree_util.tree_leaves_with_path(m), jax.tree.leaves(batch)):
+            np.testing.assert_array_equal(value[0], other[i], err_msg=jax.tree_util.keystr(path))
 
 
 def test_early_exit_equals_the_fixed_length_scan():
@@ -71,8 +71,8 @@ def test_early_exit_equals_the_fixed_length_scan():
         scan = batching.simulate_chunk(seeds, noises, nominal, scenario, stacked,
                                        replaced(sim, {"sim.early_exit": False}))
     assert sim.sim.early_exit
-    for name, value in early[0]._asdict().items():
-        np.testing.assert_array_equal(np.asarray(value), np.asarray(getattr(scan[0], name)), err_msg=name)
+    for (path, value), other in zip(jax.tree_util.tree_leaves_with_path(early[0]), jax.tree.leaves(scan[0])):
+        np.testing.assert_array_equal(np.asarray(value), np.asarray(other), err_msg=jax.tree_util.keystr(path))
     status = np.asarray(early[0].status)
     assert status[5] == metrics.NUMERICAL_FAILURE and np.asarray(early[0].steps_run)[5] == 1
     # ended runs stopped counting at their end (the last arrival); those still running ran all 139
