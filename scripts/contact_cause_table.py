@@ -18,7 +18,7 @@ from lpjax.sim.contact import CAUSES, contact_cause
 def causes(runs: pd.DataFrame) -> pd.Series:
     return pd.Series(contact_cause(runs.contact_robot, runs.contact_partner, runs.contact_infeasible_age,
                                    runs.contact_tracking_gap, runs.contact_partner_approach,
-                                   runs.contact_breach_steps), index=runs.index)
+                                   runs.contact_breach_steps, runs.get("contact_sensed_excess")), index=runs.index)
 
 
 def rows(out_dir: pathlib.Path):

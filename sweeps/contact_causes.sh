@@ -9,11 +9,11 @@
 #   python scripts/contact_cause_table.py OUT_DIR                the table of docs/barriers.md
 set -euo pipefail
 out=${1:?OUT_DIR}; shift
-games=${GAMES:-"intersection doorway circle_swap_4 intersection_4 hallway_swap doorway_k"}
-variants=${VARIANTS:-"livepoint livepoint_plus orca mpc_cbf point_mass fast_control reciprocal body body_reciprocal body_reciprocal_point_mass"}
+games=${GAMES:-"intersection doorway circle_swap_4 intersection_4 hallway_swap doorway_k circle_swap_8"}
+variants=${VARIANTS:-"livepoint livepoint_plus orca mpc_cbf point_mass fast_control reciprocal body body_reciprocal body_reciprocal_point_mass candidate"}
 game_overrides() {
   case $1 in
-    circle_swap_4) echo "scenario=circle_swap scenario.count=4" ;;
+    circle_swap_[0-9]*) echo "scenario=circle_swap scenario.count=${1#circle_swap_}" ;;
     *) echo "scenario=$1" ;;
   esac
 }
@@ -27,6 +27,8 @@ variant_overrides() {
     body) echo "$plus cbf.barrier=body" ;;
     body_reciprocal) echo "$plus cbf.barrier=body cbf.neighbor_motion=reciprocal" ;;
     body_reciprocal_point_mass) echo "$plus cbf.barrier=body cbf.neighbor_motion=reciprocal plant.model=point_mass" ;;
+    # the best candidate found (docs/barriers.md): each cause above taken away that a preset can take away
+    candidate) echo "$plus cbf.barrier=body cbf.neighbor_motion=reciprocal cbf.delta=0.12 cbf.robot_rows=4" ;;
     *) echo "unknown variant '$1'" >&2; exit 2 ;;
   esac
 }

@@ -154,13 +154,15 @@ class RobotDiagnostics(NamedTuple):
     """What one robot's turn produced for the metrics (a step's stacks them, leading axis k): barrier
     value h [m^2] (the true scene's, whatever the sensor gave the controller), clearance to the static
     obstacles [m], whether the method's constraint was active / feasible (bool), the commanded force
-    (3,) [N]."""
+    (3,) [N], the h the controller perceived [m^2] and its nearest point (3,) [m]."""
 
     barrier_value: Array
     static_clearance: Array
     constraint_active: Array
     constraint_feasible: Array
     force: Array
+    perceived_value: Array
+    nearest_point: Array
 
 
 class StepScore(NamedTuple):
@@ -243,7 +245,8 @@ def update_step_metrics(metrics: RunMetrics, score: StepScore, diagnostics: Robo
         steps_run=metrics.steps_run + running.astype(jnp.int32),
         contact=update_contact(metrics.contact, score.step, score.contact, diagnostics.barrier_value,
                                diagnostics.constraint_feasible, diagnostics.constraint_active, controlled,
-                               score.robot_collided & running, first_collision),
+                               score.robot_collided & running, first_collision,
+                               diagnostics.perceived_value, diagnostics.nearest_point),
     )
 
 

@@ -18,8 +18,8 @@ op names, shows each scope):
       filter), a scripted robot then taking its recorded state;
 
 3. **score** (:func:`score`): arrival, collisions (robot-robot and body-obstacle), numerical faults,
-   the contact measurements (:mod:`lpjax.sim.contact`), and what the metrics measure (:class:`lpjax.sim.metrics.StepScore`; the metrics' update is
-   :func:`lpjax.sim.metrics.update_step_metrics`).
+   the contact measurements (:mod:`lpjax.sim.contact`), and what the metrics measure
+   (:class:`lpjax.sim.metrics.StepScore`; the metrics' update is :func:`lpjax.sim.metrics.update_step_metrics`).
 
 What every stage reads about the step -- who is present, moving and controlled, who flies (with
 ``SimConfig.relax`` that differs from who is scored), the shared clock at each robot's turn, the
@@ -287,7 +287,8 @@ def robot_command(view: RobotView, plan: Plan, carry: Any, scenario: Scenario, p
     # the metrics score the true scene's h, whatever the sensor gave the controller
     scored = seen.barrier.value if seen.scored_value is None else seen.scored_value
     diagnostics = RobotDiagnostics(scored, seen.static_clearance, commanded.constraint_active,
-                                   commanded.constraint_feasible, commanded.force)
+                                   commanded.constraint_feasible, commanded.force, seen.barrier.value,
+                                   seen.barrier.nearest_point)
     return plant_input, diagnostics, commanded.carry
 
 
@@ -331,7 +332,8 @@ def order(carry: RolloutCarry, plan: Plan, context: StepContext, scenario: Scena
 
         dtype = carry.states.position.dtype
         no_diagnostics = RobotDiagnostics(jnp.zeros((k,), dtype), jnp.zeros((k,), dtype), jnp.zeros((k,), bool),
-                                          jnp.ones((k,), bool), jnp.zeros((k, 3), dtype))
+                                          jnp.ones((k,), bool), jnp.zeros((k, 3), dtype), jnp.zeros((k,), dtype),
+                                          jnp.zeros((k, 3), dtype))
         start = Turn(carry.states, no_diagnostics, jnp.ones((k,), bool), carry.controller)
         return jax.lax.fori_loop(0, k, body, start)
 

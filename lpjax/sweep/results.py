@@ -85,14 +85,17 @@ def contact_rows(record) -> dict:
     """The ``contact_*`` columns of a batch of :class:`lpjax.sim.contact.ContactRecord` (leading axis B):
     ``contact_robot`` (-1: no contact), ``contact_partner`` (the touched robot; -1: a static obstacle or
     none), ``contact_feasible``, ``contact_active`` (the QP at the contact step), ``contact_infeasible_age``
-    (steps since the robot's last infeasible QP; -1: never), ``contact_breach_steps`` (steps in a row with h
-    < 0 at their start, up to the contact step; 0: h >= 0 when it began), ``contact_tracking_gap`` [m/s^2], ``contact_partner_approach``, ``contact_own_approach``
-    [m] and ``contact_cause`` (:func:`lpjax.sim.contact.contact_cause`; ``none`` without a contact)."""
+    (steps since the robot's last infeasible QP; -1: never), ``contact_breach_steps`` (steps in a row with
+    h < 0 at their start, up to the contact step; 0: h >= 0 when it began), ``contact_tracking_gap``
+    [m/s^2], ``contact_partner_approach``, ``contact_own_approach`` [m], ``contact_switch_age`` (steps
+    since the nearest point last jumped; -1: never), ``contact_sensed_excess`` [m^2] (the perceived h
+    above the true one) and ``contact_cause`` (:func:`lpjax.sim.contact.contact_cause`; ``none`` without
+    a contact)."""
     robot = np.asarray(record.robot, np.int64)
     contacted = robot >= 0
     partner = np.where(contacted, np.asarray(record.partner, np.int64), -1)
     floats = {name: np.where(contacted, np.asarray(getattr(record, name)).astype(np.float64), np.nan)
-              for name in ("tracking_gap", "partner_approach", "own_approach")}
+              for name in ("tracking_gap", "partner_approach", "own_approach", "sensed_excess")}
     return {
         "contact_robot": robot,
         "contact_partner": partner,
@@ -100,9 +103,10 @@ def contact_rows(record) -> dict:
         "contact_active": np.asarray(record.active, bool) & contacted,
         "contact_infeasible_age": np.where(contacted, np.asarray(record.infeasible_age, np.int64), -1),
         "contact_breach_steps": np.where(contacted, np.asarray(record.breach_steps, np.int64), -1),
+        "contact_switch_age": np.where(contacted, np.asarray(record.switch_age, np.int64), -1),
         **{f"contact_{name}": value for name, value in floats.items()},
         "contact_cause": contact_cause(robot, partner, record.infeasible_age, floats["tracking_gap"],
-                                       floats["partner_approach"], record.breach_steps),
+                                       floats["partner_approach"], record.breach_steps, floats["sensed_excess"]),
     }
 
 

@@ -54,22 +54,26 @@ def test_partner_and_approaches_of_a_pair_in_contact():
 
 def run_record(steps):
     """Feed :func:`contact.update_contact` a constructed run of 2 robots: ``steps`` a list of dicts with
-    h (2,), feasible (2,), collided (2,), first (bool), partner (2,), approach (2,), gap (2,)."""
+    h (2,), feasible (2,), collided (2,), first (bool), partner (2,), approach (2,), gap (2,), excess (the
+    perceived h above h, (2,)), nearest (2, 3)."""
     record = contact.initial_contact(2, jnp.float64)
     for index, s in enumerate(steps):
         measured = contact.ContactStep(jnp.asarray(s.get("gap", [0.0, 0.0])), jnp.asarray(s.get("partner", [-1, -1])),
                                        jnp.asarray(s.get("approach", [0.0, 0.0])), jnp.asarray([0.0, 0.0]))
-        record = contact.update_contact(record, jnp.asarray(index), measured, jnp.asarray(s.get("h", [1.0, 1.0])),
+        h = jnp.asarray(s.get("h", [1.0, 1.0]))
+        record = contact.update_contact(record, jnp.asarray(index), measured, h,
                                         jnp.asarray(s.get("feasible", [True, True])), jnp.asarray([True, True]),
                                         jnp.asarray([True, True]), jnp.asarray(s.get("collided", [False, False])),
-                                        jnp.asarray(s.get("first", False)))
+                                        jnp.asarray(s.get("first", False)), h + jnp.asarray(s.get("excess", 0.0)),
+                                        jnp.asarray(s.get("nearest", np.zeros((2, 3)))))
     return record
 
 
 def cause_of(record):
     return contact.contact_cause(np.asarray(record.robot)[None], np.asarray(record.partner)[None],
                                  np.asarray(record.infeasible_age)[None], np.asarray(record.tracking_gap)[None],
-                                 np.asarray(record.partner_approach)[None], np.asarray(record.breach_steps)[None])[0]
+                                 np.asarray(record.partner_approach)[None], np.asarray(record.breach_steps)[None],
+                                 np.asarray(record.sensed_excess)[None])[0]
 
 
 def test_the_record_keeps_the_first_contact_and_counts_back_to_the_infeasible_step_and_the_breach():
@@ -94,6 +98,8 @@ def test_the_record_keeps_the_first_contact_and_counts_back_to_the_infeasible_st
     ({"approach": contact.APPROACH_MIN / 2, "gap": contact.TRACKING_MIN}, "tracking"),
     ({"approach": 0.0, "gap": contact.TRACKING_MIN / 2}, "sampled_data"),
     ({"approach": 0.0, "gap": 0.0, "breach": 2}, "breached"),
+    ({"excess": contact.SENSING_MIN, "feasible": [False, True], "at": 0, "approach": 1.0}, "sensing"),
+    ({"excess": contact.SENSING_MIN / 2, "approach": 0.0}, "sampled_data"),
     ({"no_contact": True}, "none"),
 ])
 def test_the_rule_names_the_known_cause(case, expected):
@@ -105,15 +111,31 @@ def test_the_rule_names_the_known_cause(case, expected):
     if not case.get("no_contact"):
         steps.append({"h": [-0.001 if case.get("breach") else 0.001, 1.0], "collided": [True, True], "first": True,
                       "partner": [1, 0], "approach": [case.get("approach", 0.0), 0.0],
-                      "gap": [case.get("gap", 0.0), 0.0]})
+                      "gap": [case.get("gap", 0.0), 0.0], "excess": [case.get("excess", 0.0), 0.0]})
     assert cause_of(run_record(steps)) == expected
 
 
-def test_an_obstacle_contact_has_no_partner_and_no_neighbour_motion():
-    steps = [{}, {"h": [0.001, 1.0], "collided": [True, False], "first": True, "gap": [0.1, 0.0],
-                  "approach": [0.0, 0.0]}]
+def test_the_record_counts_back_to_the_nearest_points_last_jump():
+    near = np.zeros((2, 3))
+    jumped = near + np.array([[contact.SWITCH_MIN * 1.01, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    slid = jumped + np.array([[contact.SWITCH_MIN * 0.99, 0.0, 0.0], [0.0, 0.0, 0.0]])  # below the threshold
+    steps = [{"nearest": near}, {"nearest": near}, {"nearest": jumped}, {"nearest": slid}, {"nearest": slid},
+             {"nearest": slid, "collided": [True, False], "first": True}]
+    assert int(run_record(steps).switch_age) == 3  # the jump at step 2, the contact at 5
+    assert int(run_record([{"nearest": near}, {"nearest": slid, "collided": [True, False],
+                                                 "first": True}]).switch_age) == 0
+    assert int(run_record([{"nearest": near, "collided": [True, False], "first": True}]).switch_age) == -1
+
+
+@pytest.mark.parametrize("negative_before, expected", [(0, "sampled_data"), (1, "breached")])
+def test_an_obstacle_contact_is_scored_where_h_is_read(negative_before, expected):
+    """A body into the static cloud is scored on the clearance perceived at the step's start, where h
+    is read and h < 0 is the contact itself: the sample before is the step before it."""
+    steps = [{}] + [{"h": [-0.001, 1.0]} for _ in range(negative_before)]
+    steps.append({"h": [-0.002, 1.0], "collided": [True, False], "first": True, "gap": [0.1, 0.0]})
     record = run_record(steps)
-    assert int(record.partner) == -1 and cause_of(record) == "sampled_data"
+    assert int(record.partner) == -1 and int(record.breach_steps) == negative_before + 1
+    assert cause_of(record) == expected
 
 
 @pytest.fixture(scope="module")
