@@ -53,7 +53,7 @@ def test_outcome_names_and_their_errors():
 
 @pytest.mark.parametrize("key, message", [
     ("cbf.delat", r"^wrt: 'cbf.delat' is not a config key \(did you mean cbf.delta\?\); wrt takes the dynamic "
-                  r"number keys: .*cbf.alpha0, cbf.alpha1, cbf.delta.*liveness.zeta.*mc.init_noise"),
+                  r"number keys: .*cbf.alpha0, cbf.alpha1, cbf.braking_rate, cbf.delta.*liveness.zeta.*mc.init_noise"),
     ("sim.steps", r"^wrt: sim.steps is static \(it selects the compiled program's code or shapes\), not "
                   r"differentiable; wrt takes the dynamic number keys: "),
     ("cbf.barrier", r"^wrt: cbf.barrier is static "),
