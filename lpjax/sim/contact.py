@@ -119,10 +119,11 @@ def initial_contact(num_robots: int, dtype) -> ContactRecord:
 
 
 def contact_step(start_position: Array, end_position: Array, start_velocity: Array, end_velocity: Array,
-                 force: Array, in_contact: Array, divisor: Array, mass: Array, gravity: Array, control_dt: Array,
-                 planar: bool) -> ContactStep:
+                 force: Array, in_contact: Array, distance: Array, divisor: Array, mass: Array, gravity: Array,
+                 control_dt: Array, planar: bool) -> ContactStep:
     """:class:`ContactStep` of one step: positions and velocities (k, 3) at its start and end, the
-    commanded ``force`` (k, 3) [N], ``in_contact`` (k, k) bool (pairs in contact); the plant's
+    commanded ``force`` (k, 3) [N], ``in_contact`` (k, k) bool (pairs in contact), ``distance`` (k, k) [m]
+    the centre distances at the step's end (the score stage's, not computed again); the plant's
     ``divisor`` (acceleration_divisor) and ``mass`` [kg], ``gravity`` [m/s^2]; ``planar`` (static): the
     gap in the plane only (the clamp holds z)."""
     e3 = jnp.array([0.0, 0.0, 1.0], force.dtype)
@@ -131,12 +132,11 @@ def contact_step(start_position: Array, end_position: Array, start_velocity: Arr
     if planar:
         gap = gap[:, :2]
     tracking_gap = jnp.sqrt(jnp.sum(gap * gap, axis=-1)) / mass
-    offset = end_position[None, :, :] - end_position[:, None, :]  # [i, j]: from i to j
-    distance = jnp.sqrt(jnp.sum(offset * offset, axis=-1))
     partner = jnp.argmin(jnp.where(in_contact, distance, jnp.inf), axis=1).astype(jnp.int32)
     has_partner = jnp.any(in_contact, axis=1)
-    towards = offset[jnp.arange(offset.shape[0]), partner] / jnp.maximum(
-        distance[jnp.arange(offset.shape[0]), partner], jnp.finfo(force.dtype).tiny)[:, None]  # i -> partner
+    partner_distance = distance[jnp.arange(distance.shape[0]), partner]
+    towards = (end_position[partner] - end_position) / jnp.maximum(
+        partner_distance, jnp.finfo(force.dtype).tiny)[:, None]  # unit, from i to its partner
     move = end_position - start_position
     own = jnp.sum(move * towards, axis=-1)
     theirs = -jnp.sum(move[partner] * towards, axis=-1)

@@ -371,7 +371,7 @@ def score(carry: RolloutCarry, turns: Turn, context: StepContext, scenario: Scen
         plant = params.plant
         in_contact = in_pair_collision | in_pair_collision.T
         measured = contact_lib.contact_step(carry.states.position, states.position, carry.states.velocity,
-                                            states.velocity, turns.diagnostics.force, in_contact,
+                                            states.velocity, turns.diagnostics.force, in_contact, distance,
                                             plant.acceleration_divisor, plant.mass, plant.gravity,
                                             params.sim.control_dt, config.fidelity.planar_clamp)
         return StepScore(carry.step, running, context.planning_failed, moving, controlled, context.replayed,

@@ -13,9 +13,12 @@ E3 = np.array([0.0, 0.0, 1.0])
 
 
 def step_of(start, end, v0, v1, force, in_contact, planar=False, divisor=MASS):
-    return contact.contact_step(jnp.asarray(start, float), jnp.asarray(end, float), jnp.asarray(v0, float),
+    end = np.asarray(end, float)
+    distance = np.linalg.norm(end[:, None, :] - end[None, :, :], axis=-1)
+    return contact.contact_step(jnp.asarray(start, float), jnp.asarray(end), jnp.asarray(v0, float),
                                 jnp.asarray(v1, float), jnp.asarray(force, float), jnp.asarray(in_contact),
-                                jnp.asarray(divisor), jnp.asarray(MASS), jnp.asarray(GRAVITY), jnp.asarray(DT), planar)
+                                jnp.asarray(distance), jnp.asarray(divisor), jnp.asarray(MASS), jnp.asarray(GRAVITY),
+                                jnp.asarray(DT), planar)
 
 
 def test_tracking_gap_is_zero_for_the_commanded_force_and_the_difference_per_unit_mass_otherwise():
